@@ -1,0 +1,12 @@
+//! ClickBAIT edge library: everything that runs on the drone, and the offline
+//! tools built from the same code.
+//!
+//! - [`sequence`]: sequence folders (the contract's on-disk video format);
+//! - [`geometry`]: boxes and IoU;
+//! - [`metrics`]: VOC07 AP and the paper's training-benefit metrics;
+//! - [`scenario`]: the procedural aerial renderer (ToOT scenarios and
+//!   pretraining data);
+//! - [`track`]: the `Tracker` interface and Median Flow.
+
+pub mod geometry;
+pub mod sequence;

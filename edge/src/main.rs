@@ -1,0 +1,27 @@
+//! `clickbait-edge`: the edge server and the offline tools, a thin command
+//! line over the `clickbait_edge` library. Results go to stdout (exactly one
+//! JSON object with `--json`); logs and progress bars go to stderr.
+
+mod cmd;
+
+use clap::{Parser, Subcommand};
+
+/// ClickBAIT edge: train an object detector in flight from single clicks.
+#[derive(Parser)]
+#[command(name = "clickbait-edge", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Inspect a sequence folder: frames, size, target frames.
+    Inspect(cmd::inspect::Args),
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Inspect(args) => cmd::inspect::run(args),
+    }
+}

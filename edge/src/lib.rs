@@ -9,4 +9,5 @@
 //! - [`track`]: the `Tracker` interface and Median Flow.
 
 pub mod geometry;
+pub mod metrics;
 pub mod sequence;

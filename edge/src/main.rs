@@ -16,12 +16,15 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// VOC2007 AP of a detections CSV against a sequence folder's ground truth.
+    Ap(cmd::ap::Args),
     /// Inspect a sequence folder: frames, size, target frames.
     Inspect(cmd::inspect::Args),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
+        Command::Ap(args) => cmd::ap::run(args),
         Command::Inspect(args) => cmd::inspect::run(args),
     }
 }

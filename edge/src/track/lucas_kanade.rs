@@ -1,0 +1,249 @@
+//! Pyramidal Lucas-Kanade optical flow (Bouguet's formulation, as OpenCV's
+//! `calcOpticalFlowPyrLK`) for a sparse set of points.
+
+use super::pyramid::Pyramid;
+
+/// A point in sample coordinates (see [`super::pyramid`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Point {
+    /// Horizontal position.
+    pub x: f32,
+    /// Vertical position.
+    pub y: f32,
+}
+
+impl Point {
+    /// The point `(x, y)`.
+    pub const fn new(x: f32, y: f32) -> Self {
+        Self { x, y }
+    }
+
+    /// Euclidean distance to `other`.
+    pub fn distance(self, other: Point) -> f32 {
+        (self.x - other.x).hypot(self.y - other.y)
+    }
+}
+
+/// Settings of the flow search.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LucasKanadeParams {
+    /// Half the side of the square integration window (1 is OpenCV Median
+    /// Flow's 3x3 window).
+    pub window_radius: usize,
+    /// Pyramid levels searched, the finest included (6 is OpenCV's
+    /// `maxLevel = 5`).
+    pub levels: usize,
+    /// Most Gauss-Newton steps per level.
+    pub max_iterations: usize,
+    /// A level stops once a step is shorter than this (pixels at that level).
+    pub epsilon: f32,
+    /// Smallest eigenvalue of the window's structure tensor, per pixel, in
+    /// grey levels squared per pixel squared; below it the window has too
+    /// little texture to track (OpenCV's `minEigThreshold = 1e-4` in its own
+    /// fixed-point units is about 0.1 here).
+    pub min_eigenvalue: f32,
+}
+
+impl Default for LucasKanadeParams {
+    fn default() -> Self {
+        Self {
+            window_radius: 1,
+            levels: 6,
+            max_iterations: 20,
+            epsilon: 0.3,
+            min_eigenvalue: 0.1,
+        }
+    }
+}
+
+/// The flow solver with its scratch buffers (one window each), so tracking
+/// allocates nothing per point.
+#[derive(Clone, Debug)]
+pub struct LucasKanade {
+    params: LucasKanadeParams,
+    /// The previous frame's window with a one-pixel rim for the gradients.
+    rim: Vec<f32>,
+    template: Vec<f32>,
+    grad_x: Vec<f32>,
+    grad_y: Vec<f32>,
+    warped: Vec<f32>,
+}
+
+impl LucasKanade {
+    /// A solver with `params`.
+    pub fn new(params: LucasKanadeParams) -> Self {
+        let side = 2 * params.window_radius + 1;
+        Self {
+            params,
+            rim: vec![0.0; (side + 2) * (side + 2)],
+            template: vec![0.0; side * side],
+            grad_x: vec![0.0; side * side],
+            grad_y: vec![0.0; side * side],
+            warped: vec![0.0; side * side],
+        }
+    }
+
+    /// The smallest pyramid level side the solver can use.
+    pub fn min_level_side(&self) -> usize {
+        2 * self.params.window_radius + 3
+    }
+
+    /// Follows every point of `from` (level-0 sample coordinates of `prev`)
+    /// into `next`, writing the positions to `to` and, to `found`, whether the
+    /// window was textured enough and the result lies inside the frame. The
+    /// search starts at each point's own position.
+    pub fn track(
+        &mut self,
+        prev: &Pyramid,
+        next: &Pyramid,
+        from: &[Point],
+        to: &mut [Point],
+        found: &mut [bool],
+    ) {
+        let levels = self
+            .params
+            .levels
+            .min(prev.levels().len())
+            .min(next.levels().len());
+        let (width, height) = next.size();
+        for ((&p, q), ok) in from.iter().zip(to.iter_mut()).zip(found.iter_mut()) {
+            let top = (1u32 << (levels - 1)) as f32;
+            let mut guess = Point::new(p.x / top, p.y / top);
+            *ok = true;
+            for level in (0..levels).rev() {
+                let scale = (1u32 << level) as f32;
+                let at = Point::new(p.x / scale, p.y / scale);
+                let textured = self.refine(prev, next, level, at, &mut guess);
+                if level == 0 {
+                    *ok = textured;
+                } else {
+                    guess = Point::new(guess.x * 2.0, guess.y * 2.0);
+                }
+            }
+            *q = guess;
+            let inside = guess.x >= -0.5
+                && guess.y >= -0.5
+                && guess.x <= width as f32 - 0.5
+                && guess.y <= height as f32 - 0.5;
+            *ok &= inside;
+        }
+    }
+
+    /// Gauss-Newton iterations at one level: moves `guess` (in `next`) so its
+    /// window matches the window around `at` (in `prev`). Returns false, and
+    /// leaves `guess` alone, when the window is too flat to solve.
+    fn refine(&mut self, prev: &Pyramid, next: &Pyramid, level: usize, at: Point, guess: &mut Point) -> bool {
+        let r = self.params.window_radius as f32;
+        let side = 2 * self.params.window_radius + 1;
+        let wide = side + 2;
+        prev.levels()[level].sample_grid(at.x - r - 1.0, at.y - r - 1.0, wide, wide, &mut self.rim);
+        let (mut gxx, mut gxy, mut gyy) = (0.0f32, 0.0f32, 0.0f32);
+        for row in 0..side {
+            for col in 0..side {
+                let i = (row + 1) * wide + col + 1;
+                let s = &self.rim;
+                // Scharr derivative, normalised to grey levels per pixel.
+                let dx = (3.0 * (s[i - wide + 1] - s[i - wide - 1])
+                    + 10.0 * (s[i + 1] - s[i - 1])
+                    + 3.0 * (s[i + wide + 1] - s[i + wide - 1]))
+                    / 32.0;
+                let dy = (3.0 * (s[i + wide - 1] - s[i - wide - 1])
+                    + 10.0 * (s[i + wide] - s[i - wide])
+                    + 3.0 * (s[i + wide + 1] - s[i - wide + 1]))
+                    / 32.0;
+                let k = row * side + col;
+                self.template[k] = s[i];
+                self.grad_x[k] = dx;
+                self.grad_y[k] = dy;
+                gxx += dx * dx;
+                gxy += dx * dy;
+                gyy += dy * dy;
+            }
+        }
+        let area = (side * side) as f32;
+        let min_eig = (gxx + gyy - ((gxx - gyy).powi(2) + 4.0 * gxy * gxy).sqrt()) / (2.0 * area);
+        let det = gxx * gyy - gxy * gxy;
+        if !(min_eig >= self.params.min_eigenvalue) || det <= f32::EPSILON {
+            return false;
+        }
+        let mut last_step = Point::default();
+        let target = &next.levels()[level];
+        for iteration in 0..self.params.max_iterations {
+            target.sample_grid(guess.x - r, guess.y - r, side, side, &mut self.warped);
+            let (mut bx, mut by) = (0.0f32, 0.0f32);
+            for k in 0..side * side {
+                let diff = self.template[k] - self.warped[k];
+                bx += diff * self.grad_x[k];
+                by += diff * self.grad_y[k];
+            }
+            let step = Point::new((gyy * bx - gxy * by) / det, (gxx * by - gxy * bx) / det);
+            if !(step.x.is_finite() && step.y.is_finite()) {
+                return false;
+            }
+            // Two opposite steps in a row: the search oscillates around the
+            // optimum, which lies half-way.
+            if iteration > 0 && (step.x + last_step.x).abs() < 0.01 && (step.y + last_step.y).abs() < 0.01 {
+                guess.x -= last_step.x * 0.5;
+                guess.y -= last_step.y * 0.5;
+                break;
+            }
+            guess.x += step.x;
+            guess.y += step.y;
+            if step.x.hypot(step.y) <= self.params.epsilon {
+                break;
+            }
+            last_step = step;
+        }
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::track::test_frames::textured;
+
+    fn pyramid(frame: &image::RgbImage) -> Pyramid {
+        let mut p = Pyramid::default();
+        p.build(frame, 6, 5);
+        p
+    }
+
+    #[test]
+    fn finds_a_known_shift_in_both_directions() {
+        let (dx, dy) = (3.4f32, -2.2f32);
+        let prev = pyramid(&textured(160, 120, 0.0, 0.0, 1.0));
+        let next = pyramid(&textured(160, 120, dx as f64, dy as f64, 1.0));
+        let from = [Point::new(60.0, 50.0), Point::new(100.0, 70.0)];
+        let mut to = [Point::default(); 2];
+        let mut found = [false; 2];
+        let mut lk = LucasKanade::new(LucasKanadeParams {
+            window_radius: 4,
+            epsilon: 0.01,
+            ..Default::default()
+        });
+        lk.track(&prev, &next, &from, &mut to, &mut found);
+        for (p, q) in from.iter().zip(&to) {
+            assert!(
+                (q.x - p.x - dx).abs() < 0.15 && (q.y - p.y - dy).abs() < 0.15,
+                "{p:?} -> {q:?}"
+            );
+        }
+        assert_eq!(found, [true, true]);
+    }
+
+    #[test]
+    fn flat_windows_are_not_found() {
+        let flat = pyramid(&image::RgbImage::from_pixel(64, 64, image::Rgb([120; 3])));
+        let mut to = [Point::default()];
+        let mut found = [true];
+        LucasKanade::new(LucasKanadeParams::default()).track(
+            &flat,
+            &flat,
+            &[Point::new(30.0, 30.0)],
+            &mut to,
+            &mut found,
+        );
+        assert_eq!(found, [false]);
+    }
+}

@@ -1,0 +1,465 @@
+//! Median Flow (Kalal, Mikolajczyk, Matas 2010, "Forward-Backward Error:
+//! Automatic Detection of Tracking Failures").
+//!
+//! Each update tracks a grid of points from the last frame to the new one
+//! with pyramidal Lucas-Kanade, tracks the results back, and keeps the points
+//! whose forward-backward error is at most the median and whose patch
+//! correlation (NCC) is at least the median. The box moves by the median
+//! displacement of those points and scales by the median ratio of their
+//! pairwise distances. The defaults reproduce OpenCV's
+//! `legacy::TrackerMedianFlow`; the switches documented on
+//! [`MedianFlowParams`] are this project's additions.
+
+use super::lucas_kanade::{LucasKanade, LucasKanadeParams, Point};
+use super::pyramid::Pyramid;
+use super::{TrackFailure, Tracker};
+use crate::geometry::BBox;
+use image::RgbImage;
+
+/// Median Flow's settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MedianFlowParams {
+    /// Points per side of the grid laid over the box (OpenCV: 10).
+    pub grid: usize,
+    /// The optical flow search.
+    pub flow: LucasKanadeParams,
+    /// Side of the square patches compared by NCC (OpenCV: 30).
+    pub ncc_window: usize,
+    /// Failure when the median distance between a point's displacement and
+    /// the box's displacement exceeds this many pixels (OpenCV: 10).
+    pub max_residual: f32,
+    /// Failure when the box's shorter side falls below this many pixels.
+    pub min_side: f64,
+    /// Failure when less than this share of the box's area is in the frame.
+    pub min_inside: f64,
+    /// Drop the points Lucas-Kanade lost (flat window, left the frame) before
+    /// the median filters; OpenCV keeps them in the vote.
+    pub drop_lost_points: bool,
+}
+
+impl Default for MedianFlowParams {
+    fn default() -> Self {
+        Self::opencv()
+    }
+}
+
+impl MedianFlowParams {
+    /// OpenCV's `TrackerMedianFlow::Params` defaults, with this project's
+    /// frame checks (which OpenCV lacks) and no additions.
+    pub fn opencv() -> Self {
+        Self {
+            grid: 10,
+            flow: LucasKanadeParams::default(),
+            ncc_window: 30,
+            max_residual: 10.0,
+            min_side: 2.0,
+            min_inside: 0.5,
+            drop_lost_points: false,
+        }
+    }
+}
+
+/// The Median Flow tracker. Holds the last frame's pyramid and every
+/// per-point buffer, so an update allocates nothing once the first frames
+/// have sized them.
+#[derive(Clone, Debug)]
+pub struct MedianFlow {
+    params: MedianFlowParams,
+    flow: LucasKanade,
+    /// The last frame tracked from, and the new one being tracked into.
+    prev: Pyramid,
+    next: Pyramid,
+    target: Option<BBox>,
+    points: Points,
+}
+
+/// Per-point scratch of one update, indexed by grid point.
+#[derive(Clone, Debug, Default)]
+struct Points {
+    start: Vec<Point>,
+    forward: Vec<Point>,
+    back: Vec<Point>,
+    found_forward: Vec<bool>,
+    found_back: Vec<bool>,
+    fb_error: Vec<f32>,
+    ncc: Vec<f32>,
+    kept: Vec<usize>,
+    /// Values whose median is taken; reused for each median in turn.
+    values: Vec<f32>,
+    patch_prev: Vec<f32>,
+    patch_next: Vec<f32>,
+}
+
+impl MedianFlow {
+    /// A tracker with `params`; it tracks nothing until [`Tracker::init`].
+    pub fn new(params: MedianFlowParams) -> Self {
+        Self {
+            params,
+            flow: LucasKanade::new(params.flow),
+            prev: Pyramid::default(),
+            next: Pyramid::default(),
+            target: None,
+            points: Points::default(),
+        }
+    }
+
+    /// Its settings.
+    pub fn params(&self) -> &MedianFlowParams {
+        &self.params
+    }
+
+    fn build(&self, pyramid: &mut Pyramid, frame: &RgbImage) {
+        pyramid.build(frame, self.params.flow.levels, self.flow.min_level_side());
+    }
+
+    /// Why `bbox` cannot be tracked in a `width x height` frame, if it cannot.
+    fn check_box(&self, bbox: &BBox, width: f64, height: f64) -> Result<(), TrackFailure> {
+        if !bbox.is_valid() || bbox.w.min(bbox.h) < self.params.min_side {
+            return Err(TrackFailure::Degenerate);
+        }
+        let inside = bbox.clip(width, height).map_or(0.0, |b| b.area());
+        if inside < self.params.min_inside * bbox.area() {
+            return Err(TrackFailure::LeftFrame);
+        }
+        Ok(())
+    }
+
+    /// Fills `points.start` with the grid over `target`, `grid` points per
+    /// side at the centres of equal cells (OpenCV's layout).
+    fn lay_grid(&mut self, target: &BBox) {
+        let n = self.params.grid;
+        let (cell_w, cell_h) = (target.w / n as f64, target.h / n as f64);
+        let start = &mut self.points.start;
+        start.clear();
+        for row in 0..n {
+            for col in 0..n {
+                // Continuous coordinates to sample coordinates: -0.5.
+                let x = target.x + cell_w * (col as f64 + 0.5) - 0.5;
+                let y = target.y + cell_h * (row as f64 + 0.5) - 0.5;
+                start.push(Point::new(x as f32, y as f32));
+            }
+        }
+        let len = start.len();
+        let p = &mut self.points;
+        for buf in [&mut p.forward, &mut p.back] {
+            buf.resize(len, Point::default());
+        }
+        for buf in [&mut p.found_forward, &mut p.found_back] {
+            buf.resize(len, false);
+        }
+        for buf in [&mut p.fb_error, &mut p.ncc] {
+            buf.resize(len, 0.0);
+        }
+        let side = self.params.ncc_window;
+        p.patch_prev.resize(side * side, 0.0);
+        p.patch_next.resize(side * side, 0.0);
+    }
+
+    /// The NCC of every point's patch in the last frame with its tracked
+    /// patch in the new one, into `points.ncc` (-1 where a patch is flat).
+    fn correlate(&mut self) {
+        let side = self.params.ncc_window;
+        let half = (side as f32 - 1.0) / 2.0;
+        let prev = &self.prev.levels()[0];
+        let next = &self.next.levels()[0];
+        let p = &mut self.points;
+        for i in 0..p.start.len() {
+            let (a, b) = (p.start[i], p.forward[i]);
+            prev.sample_grid(a.x - half, a.y - half, side, side, &mut p.patch_prev);
+            next.sample_grid(b.x - half, b.y - half, side, side, &mut p.patch_next);
+            p.ncc[i] = ncc(&p.patch_prev[..side * side], &p.patch_next[..side * side]);
+        }
+    }
+
+    /// One Median Flow step from `self.prev` to `self.next`: the new box.
+    fn step(&mut self, target: BBox) -> Result<BBox, TrackFailure> {
+        self.lay_grid(&target);
+        let p = &mut self.points;
+        self.flow.track(
+            &self.prev,
+            &self.next,
+            &p.start,
+            &mut p.forward,
+            &mut p.found_forward,
+        );
+        self.flow
+            .track(&self.next, &self.prev, &p.forward, &mut p.back, &mut p.found_back);
+        for i in 0..p.start.len() {
+            let error = p.start[i].distance(p.back[i]);
+            p.fb_error[i] = if error.is_finite() { error } else { f32::INFINITY };
+        }
+        self.correlate();
+
+        let p = &mut self.points;
+        let drop_lost = self.params.drop_lost_points;
+        let candidates = |i: &usize| !drop_lost || (p.found_forward[*i] && p.found_back[*i]);
+        let count = p.start.len();
+        let fb_median = median_of(
+            &mut p.values,
+            (0..count).filter(candidates).map(|i| p.fb_error[i]),
+        );
+        let ncc_median = median_of(&mut p.values, (0..count).filter(candidates).map(|i| p.ncc[i]));
+        p.kept.clear();
+        p.kept.extend(
+            (0..count)
+                .filter(candidates)
+                .filter(|&i| p.fb_error[i] <= fb_median && p.ncc[i] >= ncc_median),
+        );
+        if p.kept.is_empty() || !p.found_forward.contains(&true) {
+            return Err(TrackFailure::NoPoints);
+        }
+
+        let shift = Point::new(
+            median_of(
+                &mut p.values,
+                p.kept.iter().map(|&i| p.forward[i].x - p.start[i].x),
+            ),
+            median_of(
+                &mut p.values,
+                p.kept.iter().map(|&i| p.forward[i].y - p.start[i].y),
+            ),
+        );
+        let scale = if p.kept.len() == 1 { 1.0 } else { median_scale(p) };
+
+        // Points that disagree with the box's motion: the target is not
+        // moving as one rigid patch any more.
+        let residual = median_of(
+            &mut p.values,
+            (0..count).filter(|&i| p.found_forward[i]).map(|i| {
+                (p.forward[i].x - p.start[i].x - shift.x).hypot(p.forward[i].y - p.start[i].y - shift.y)
+            }),
+        );
+        if residual > self.params.max_residual {
+            return Err(TrackFailure::Residual { median_px: residual });
+        }
+
+        let (cx, cy) = target.center();
+        let moved = BBox::from_center(
+            cx + shift.x as f64,
+            cy + shift.y as f64,
+            target.w * scale as f64,
+            target.h * scale as f64,
+        );
+        let (width, height) = self.next.size();
+        self.check_box(&moved, width as f64, height as f64)?;
+        Ok(moved)
+    }
+}
+
+impl Tracker for MedianFlow {
+    fn init(&mut self, frame: &RgbImage, target: BBox) -> Result<(), TrackFailure> {
+        self.target = None;
+        self.check_box(&target, frame.width() as f64, frame.height() as f64)?;
+        let mut prev = std::mem::take(&mut self.prev);
+        self.build(&mut prev, frame);
+        self.prev = prev;
+        self.target = Some(target);
+        Ok(())
+    }
+
+    fn update(&mut self, frame: &RgbImage) -> Result<BBox, TrackFailure> {
+        let target = self.target.ok_or(TrackFailure::NotInitialised)?;
+        let expected = self.prev.size();
+        let got = (frame.width() as usize, frame.height() as usize);
+        if got != expected {
+            return Err(TrackFailure::FrameSize { expected, got });
+        }
+        let mut next = std::mem::take(&mut self.next);
+        self.build(&mut next, frame);
+        self.next = next;
+        let moved = self.step(target)?;
+        // Only a success moves the tracker on; after a failure it still holds
+        // the last good frame and box.
+        std::mem::swap(&mut self.prev, &mut self.next);
+        self.target = Some(moved);
+        Ok(moved)
+    }
+}
+
+/// The median ratio of pairwise distances between the kept points after and
+/// before the step: the box's scale change.
+fn median_scale(p: &mut Points) -> f32 {
+    p.values.clear();
+    for (k, &i) in p.kept.iter().enumerate() {
+        for &j in &p.kept[..k] {
+            let before = p.start[i].distance(p.start[j]);
+            if before > 0.0 {
+                p.values.push(p.forward[i].distance(p.forward[j]) / before);
+            }
+        }
+    }
+    if p.values.is_empty() {
+        1.0
+    } else {
+        median(&mut p.values)
+    }
+}
+
+/// Collects `values` into `buf` and returns their median (NaN when empty).
+fn median_of(buf: &mut Vec<f32>, values: impl Iterator<Item = f32>) -> f32 {
+    buf.clear();
+    buf.extend(values);
+    if buf.is_empty() {
+        f32::NAN
+    } else {
+        median(buf)
+    }
+}
+
+/// The median of non-empty `values`, the mean of the two middle ones for an
+/// even count (as OpenCV). Reorders `values`.
+fn median(values: &mut [f32]) -> f32 {
+    let n = values.len();
+    let (lower, &mut upper, _) = values.select_nth_unstable_by(n / 2, f32::total_cmp);
+    if n % 2 == 1 {
+        upper
+    } else {
+        let below = lower.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        (below + upper) / 2.0
+    }
+}
+
+/// Normalised cross-correlation of two equal-size patches, in `[-1, 1]`; -1
+/// when either is flat, as a flat patch supports no match.
+fn ncc(a: &[f32], b: &[f32]) -> f32 {
+    let n = a.len() as f32;
+    let mean_a = a.iter().sum::<f32>() / n;
+    let mean_b = b.iter().sum::<f32>() / n;
+    let (mut ab, mut aa, mut bb) = (0.0f32, 0.0f32, 0.0f32);
+    for (&x, &y) in a.iter().zip(b) {
+        let (x, y) = (x - mean_a, y - mean_b);
+        ab += x * y;
+        aa += x * x;
+        bb += y * y;
+    }
+    let denominator = (aa * bb).sqrt();
+    if denominator > 1e-6 {
+        ab / denominator
+    } else {
+        -1.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::track::test_frames::textured;
+    use image::Rgb;
+
+    const W: u32 = 200;
+    const H: u32 = 150;
+
+    fn start(params: MedianFlowParams, target: BBox) -> MedianFlow {
+        let mut tracker = MedianFlow::new(params);
+        tracker.init(&textured(W, H, 0.0, 0.0, 1.0), target).unwrap();
+        tracker
+    }
+
+    fn close(a: &BBox, b: &BBox, tolerance: f64) -> bool {
+        [a.x - b.x, a.y - b.y, a.w - b.w, a.h - b.h]
+            .iter()
+            .all(|d| d.abs() < tolerance)
+    }
+
+    #[test]
+    fn follows_a_translation() {
+        let target = BBox::new(70.0, 50.0, 40.0, 30.0);
+        let mut tracker = start(MedianFlowParams::default(), target);
+        for step in 1..=4 {
+            let (dx, dy) = (2.5 * step as f64, -1.5 * step as f64);
+            let got = tracker.update(&textured(W, H, dx, dy, 1.0)).unwrap();
+            let want = BBox::new(target.x + dx, target.y + dy, target.w, target.h);
+            assert!(close(&got, &want, 0.3), "step {step}: {got:?} vs {want:?}");
+        }
+    }
+
+    #[test]
+    fn follows_a_scale_change() {
+        let target = BBox::from_center(100.0, 75.0, 50.0, 40.0);
+        let mut tracker = start(MedianFlowParams::default(), target);
+        let got = tracker.update(&textured(W, H, 0.0, 0.0, 1.1)).unwrap();
+        let want = BBox::from_center(100.0, 75.0, 55.0, 44.0);
+        assert!(close(&got, &want, 0.5), "{got:?} vs {want:?}");
+    }
+
+    #[test]
+    fn fails_on_a_blank_frame_and_keeps_the_last_good_state() {
+        let target = BBox::new(70.0, 50.0, 40.0, 30.0);
+        let mut tracker = start(MedianFlowParams::default(), target);
+        let blank = RgbImage::from_pixel(W, H, Rgb([128; 3]));
+        // Flow into a flat frame goes nowhere coherent.
+        let failure = tracker.update(&blank);
+        assert!(
+            matches!(
+                failure,
+                Err(TrackFailure::Residual { .. } | TrackFailure::NoPoints)
+            ),
+            "{failure:?}"
+        );
+        let got = tracker.update(&textured(W, H, 1.0, 0.0, 1.0)).unwrap();
+        assert!(close(&got, &BBox::new(71.0, 50.0, 40.0, 30.0), 0.3), "{got:?}");
+    }
+
+    #[test]
+    fn fails_on_a_jump_to_unrelated_content() {
+        let target = BBox::new(70.0, 50.0, 40.0, 30.0);
+        let mut tracker = start(MedianFlowParams::default(), target);
+        // The same texture, scrambled: every point finds some match, none agree.
+        let jumped = textured(W, H, 0.0, 0.0, 1.0);
+        let jumped = RgbImage::from_fn(W, H, |x, y| {
+            *jumped.get_pixel((x * 7 + y * 13) % W, (y * 11 + x * 3) % H)
+        });
+        assert!(matches!(
+            tracker.update(&jumped),
+            Err(TrackFailure::Residual { .. } | TrackFailure::NoPoints | TrackFailure::LeftFrame)
+        ));
+    }
+
+    #[test]
+    fn residual_threshold_decides_failure() {
+        // Half the box stays, half moves by 20 px: the median residual is
+        // about 10 px, above a 5 px threshold and below a 30 px one.
+        let target = BBox::new(60.0, 40.0, 80.0, 60.0);
+        let still = textured(W, H, 0.0, 0.0, 1.0);
+        let moved = textured(W, H, 0.0, 20.0, 1.0);
+        let split = RgbImage::from_fn(W, H, |x, y| {
+            *if x < 100 { &still } else { &moved }.get_pixel(x, y)
+        });
+        let with_limit = |max_residual| MedianFlowParams {
+            max_residual,
+            ..MedianFlowParams::default()
+        };
+        let strict = start(with_limit(5.0), target).update(&split);
+        assert!(
+            matches!(strict, Err(TrackFailure::Residual { median_px }) if median_px > 5.0),
+            "{strict:?}"
+        );
+        assert!(start(with_limit(30.0), target).update(&split).is_ok());
+    }
+
+    #[test]
+    fn box_checks_refuse_degenerate_and_outside_boxes() {
+        let mut tracker = MedianFlow::new(MedianFlowParams::default());
+        let frame = textured(W, H, 0.0, 0.0, 1.0);
+        assert_eq!(
+            tracker.init(&frame, BBox::new(10.0, 10.0, 1.0, 30.0)),
+            Err(TrackFailure::Degenerate)
+        );
+        assert_eq!(
+            tracker.init(&frame, BBox::new(190.0, 10.0, 40.0, 30.0)),
+            Err(TrackFailure::LeftFrame)
+        );
+        assert_eq!(tracker.update(&frame), Err(TrackFailure::NotInitialised));
+        tracker.init(&frame, BBox::new(10.0, 10.0, 40.0, 30.0)).unwrap();
+        assert!(matches!(
+            tracker.update(&RgbImage::new(10, 10)),
+            Err(TrackFailure::FrameSize { .. })
+        ));
+    }
+
+    #[test]
+    fn median_averages_the_middle_pair() {
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
+    }
+}

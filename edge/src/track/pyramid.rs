@@ -1,0 +1,233 @@
+//! Grey images and the Gaussian image pyramid that Lucas-Kanade runs on.
+//!
+//! Coordinates here are *sample* coordinates: the centre of pixel `(i, j)` is
+//! at `(i, j)` (OpenCV's convention), so level `l + 1` of the pyramid maps to
+//! level `l` by a plain factor 2. A [`BBox`](crate::geometry::BBox) corner
+//! at continuous `x` is sample `x - 0.5`.
+
+use image::RgbImage;
+
+/// An 8-bit grey image stored row by row.
+#[derive(Clone, Debug, Default)]
+pub struct GreyImage {
+    width: usize,
+    height: usize,
+    data: Vec<u8>,
+}
+
+impl GreyImage {
+    /// Width in pixels.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Height in pixels.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// The pixels, row by row.
+    pub fn pixels(&self) -> &[u8] {
+        &self.data
+    }
+
+    /// Converts `frame` to grey in place, reusing this image's buffer. The
+    /// weights are OpenCV's fixed-point BT.601 ones (`0.299 R + 0.587 G +
+    /// 0.114 B`), so both trackers of a comparison see the same grey levels.
+    pub fn set_from_rgb(&mut self, frame: &RgbImage) {
+        let (w, h) = frame.dimensions();
+        self.resize(w as usize, h as usize);
+        for (grey, rgb) in self.data.iter_mut().zip(frame.as_raw().chunks_exact(3)) {
+            let sum = 4899 * rgb[0] as u32 + 9617 * rgb[1] as u32 + 1868 * rgb[2] as u32;
+            *grey = ((sum + (1 << 13)) >> 14) as u8;
+        }
+    }
+
+    fn resize(&mut self, width: usize, height: usize) {
+        self.width = width;
+        self.height = height;
+        self.data.resize(width * height, 0);
+    }
+
+    /// Bilinearly samples the `w x h` grid of points whose top-left point is
+    /// `(x, y)` (sample coordinates, unit spacing) into `out[..w * h]`, row by
+    /// row. Points outside the image take the nearest border pixel. All points
+    /// share one fractional offset, so the weights are computed once.
+    pub fn sample_grid(&self, x: f32, y: f32, w: usize, h: usize, out: &mut [f32]) {
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        let weights = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
+        // `as` saturates, so NaN or huge coordinates land on the border safely.
+        let (ix, iy) = (x0 as isize, y0 as isize);
+        let (iw, ih) = (self.width as isize, self.height as isize);
+        let out = &mut out[..w * h];
+        if ix >= 0 && iy >= 0 && ix + (w as isize) < iw && iy + (h as isize) < ih {
+            let (ix, iy) = (ix as usize, iy as usize);
+            for (r, out_row) in out.chunks_exact_mut(w).enumerate() {
+                let top = &self.data[(iy + r) * self.width + ix..][..w + 1];
+                let bottom = &self.data[(iy + r + 1) * self.width + ix..][..w + 1];
+                for (c, o) in out_row.iter_mut().enumerate() {
+                    *o = weights[0] * top[c] as f32
+                        + weights[1] * top[c + 1] as f32
+                        + weights[2] * bottom[c] as f32
+                        + weights[3] * bottom[c + 1] as f32;
+                }
+            }
+        } else {
+            let at = |cx: isize, cy: isize| {
+                let cx = cx.clamp(0, iw - 1) as usize;
+                let cy = cy.clamp(0, ih - 1) as usize;
+                self.data[cy * self.width + cx] as f32
+            };
+            for (r, out_row) in out.chunks_exact_mut(w).enumerate() {
+                let cy = iy.saturating_add(r as isize);
+                for (c, o) in out_row.iter_mut().enumerate() {
+                    let cx = ix.saturating_add(c as isize);
+                    *o = weights[0] * at(cx, cy)
+                        + weights[1] * at(cx + 1, cy)
+                        + weights[2] * at(cx, cy + 1)
+                        + weights[3] * at(cx + 1, cy + 1);
+                }
+            }
+        }
+    }
+}
+
+/// A Gaussian pyramid: level 0 is the grey frame, each further level half the
+/// size of the one below (OpenCV's `pyrDown`: 5x5 binomial filter, reflected
+/// borders). Its buffers are reused from frame to frame.
+#[derive(Clone, Debug, Default)]
+pub struct Pyramid {
+    levels: Vec<GreyImage>,
+    used: usize,
+    row: Vec<u16>,
+}
+
+impl Pyramid {
+    /// Rebuilds the pyramid from `frame` with up to `max_levels` levels,
+    /// stopping early where a level would be smaller than `min_side` pixels.
+    pub fn build(&mut self, frame: &RgbImage, max_levels: usize, min_side: usize) {
+        if self.levels.is_empty() {
+            self.levels.push(GreyImage::default());
+        }
+        self.levels[0].set_from_rgb(frame);
+        self.used = 1;
+        while self.used < max_levels {
+            let below = &self.levels[self.used - 1];
+            let (w, h) = (below.width.div_ceil(2), below.height.div_ceil(2));
+            if w.min(h) < min_side {
+                break;
+            }
+            if self.levels.len() == self.used {
+                self.levels.push(GreyImage::default());
+            }
+            let (lower, upper) = self.levels.split_at_mut(self.used);
+            pyr_down(&lower[self.used - 1], &mut upper[0], &mut self.row);
+            self.used += 1;
+        }
+    }
+
+    /// The levels built by the last [`Pyramid::build`], finest first.
+    pub fn levels(&self) -> &[GreyImage] {
+        &self.levels[..self.used]
+    }
+
+    /// Size `(width, height)` of level 0, `(0, 0)` before the first build.
+    pub fn size(&self) -> (usize, usize) {
+        self.levels.first().map_or((0, 0), |l| (l.width, l.height))
+    }
+}
+
+/// Index `i` reflected into `0..n` without repeating the edge (OpenCV's
+/// `BORDER_REFLECT_101`), for `i` at most two steps outside.
+fn reflect(i: isize, n: usize) -> usize {
+    let n = n as isize;
+    let r = if i < 0 {
+        -i
+    } else if i >= n {
+        2 * n - 2 - i
+    } else {
+        i
+    };
+    r.clamp(0, n - 1) as usize
+}
+
+/// Halves `src` into `dst` with the 5x5 binomial kernel `[1 4 6 4 1]^2 / 256`
+/// centred on every even pixel. `row` is scratch for one vertically filtered
+/// source row.
+fn pyr_down(src: &GreyImage, dst: &mut GreyImage, row: &mut Vec<u16>) {
+    let (sw, sh) = (src.width, src.height);
+    dst.resize(sw.div_ceil(2), sh.div_ceil(2));
+    // Two extra entries at each end hold the reflected border columns.
+    row.resize(sw + 4, 0);
+    for y in 0..dst.height {
+        let rows: [&[u8]; 5] = std::array::from_fn(|k| {
+            let sy = reflect(2 * y as isize + k as isize - 2, sh);
+            &src.data[sy * sw..][..sw]
+        });
+        for (x, v) in row[2..sw + 2].iter_mut().enumerate() {
+            *v = rows[0][x] as u16
+                + 4 * rows[1][x] as u16
+                + 6 * rows[2][x] as u16
+                + 4 * rows[3][x] as u16
+                + rows[4][x] as u16;
+        }
+        for k in 0..2 {
+            row[1 - k] = row[2 + reflect(-(k as isize) - 1, sw)];
+            row[sw + 2 + k] = row[2 + reflect(sw as isize + k as isize, sw)];
+        }
+        let out = &mut dst.data[y * dst.width..][..dst.width];
+        for (x, o) in out.iter_mut().enumerate() {
+            let r = &row[2 * x..][..5];
+            let sum = r[0] as u32 + 4 * r[1] as u32 + 6 * r[2] as u32 + 4 * r[3] as u32 + r[4] as u32;
+            *o = ((sum + 128) >> 8) as u8;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::Rgb;
+
+    #[test]
+    fn grey_matches_opencv_weights() {
+        let frame = RgbImage::from_fn(2, 1, |x, _| {
+            if x == 0 {
+                Rgb([255, 0, 0])
+            } else {
+                Rgb([10, 200, 30])
+            }
+        });
+        let mut grey = GreyImage::default();
+        grey.set_from_rgb(&frame);
+        // 0.299 * 255 = 76.2; 0.299 * 10 + 0.587 * 200 + 0.114 * 30 = 123.8.
+        assert_eq!(grey.pixels(), &[76, 124]);
+    }
+
+    #[test]
+    fn pyramid_halves_and_keeps_flat_images_flat() {
+        let frame = RgbImage::from_pixel(41, 20, Rgb([90, 90, 90]));
+        let mut pyramid = Pyramid::default();
+        pyramid.build(&frame, 6, 5);
+        let sizes: Vec<_> = pyramid.levels().iter().map(|l| (l.width(), l.height())).collect();
+        assert_eq!(sizes, [(41, 20), (21, 10), (11, 5)]);
+        assert!(pyramid
+            .levels()
+            .iter()
+            .all(|l| l.pixels().iter().all(|&p| p == 90)));
+    }
+
+    #[test]
+    fn sampling_interpolates_and_clamps_at_borders() {
+        let frame = RgbImage::from_fn(4, 4, |x, _| Rgb([(x * 40) as u8; 3]));
+        let mut grey = GreyImage::default();
+        grey.set_from_rgb(&frame);
+        let mut out = [0.0f32; 6];
+        grey.sample_grid(0.5, 1.0, 3, 2, &mut out);
+        assert_eq!(out, [20.0, 60.0, 100.0, 20.0, 60.0, 100.0]);
+        // Left of the image the border column repeats.
+        grey.sample_grid(-3.0, -3.0, 2, 1, &mut out);
+        assert_eq!(&out[..2], &[0.0, 0.0]);
+    }
+}

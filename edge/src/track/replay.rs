@@ -1,0 +1,214 @@
+//! The contract's scripted user, replaying a sequence folder through any
+//! [`Tracker`].
+//!
+//! The first target frame gets a click. On each later frame the tracker
+//! updates; a target frame is scored by the IoU of the tracker's box with the
+//! ground truth (0 when the tracker fails). After a scored frame with failure
+//! or IoU < 0.5, or after a failure on a frame without the target, the next
+//! target frame gets a click, which restarts the tracker from the box the
+//! click produced. A click frame is not scored.
+
+use super::{TrackFailure, Tracker};
+use crate::geometry::BBox;
+use crate::sequence::{Sequence, SequenceError};
+use image::RgbImage;
+use serde::Serialize;
+use std::time::{Duration, Instant};
+
+/// The IoU below which the scripted user considers the target lost.
+pub const LOST_BELOW_IOU: f64 = 0.5;
+
+/// What happened on one frame of a replay.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FrameRecord {
+    /// 0-based frame index.
+    pub frame: usize,
+    /// The user clicked on this frame (the tracker was (re)started).
+    pub clicked: bool,
+    /// The tracker's answer: on a click frame the box it was started from
+    /// (or why it refused it), otherwise its update. `None` while no tracker
+    /// runs (waiting for the target to be clickable).
+    pub tracker: Option<Result<BBox, TrackFailure>>,
+    /// The frame's score, on scored frames only.
+    pub iou: Option<f64>,
+}
+
+/// A finished replay: the per-frame records and the tracker's own time.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Replay {
+    /// One record per frame of the sequence.
+    pub records: Vec<FrameRecord>,
+    /// Frames with the target in the ground truth.
+    pub target_frames: usize,
+    /// Tracker inits and updates.
+    pub tracker_calls: usize,
+    /// Time spent inside those calls (frame decoding excluded).
+    pub tracker_time: Duration,
+}
+
+impl Replay {
+    /// Number of clicks.
+    pub fn clicks(&self) -> usize {
+        self.records.iter().filter(|r| r.clicked).count()
+    }
+
+    /// The IoUs of the scored frames, in frame order.
+    pub fn scores(&self) -> impl Iterator<Item = f64> + '_ {
+        self.records.iter().filter_map(|r| r.iou)
+    }
+
+    /// Number of scored frames.
+    pub fn scored_frames(&self) -> usize {
+        self.scores().count()
+    }
+
+    /// Mean IoU over the scored frames (`None` when none was scored).
+    pub fn mean_iou(&self) -> Option<f64> {
+        let n = self.scored_frames();
+        (n > 0).then(|| self.scores().sum::<f64>() / n as f64)
+    }
+
+    /// Share of scored frames with IoU >= `threshold` (`None` when none was
+    /// scored).
+    pub fn success(&self, threshold: f64) -> Option<f64> {
+        let n = self.scored_frames();
+        (n > 0).then(|| self.scores().filter(|&iou| iou >= threshold).count() as f64 / n as f64)
+    }
+
+    /// Tracker inits and updates per second of their own time.
+    pub fn calls_per_second(&self) -> f64 {
+        self.tracker_calls as f64 / self.tracker_time.as_secs_f64().max(1e-9)
+    }
+}
+
+/// Replays `seq` through `tracker` with the scripted user. `click_box` turns
+/// a click frame and its ground-truth box into the box the tracker starts
+/// from (the box itself, or a segmenter's answer to a click at its centre).
+pub fn replay<T: Tracker + ?Sized>(
+    seq: &Sequence,
+    tracker: &mut T,
+    mut click_box: impl FnMut(&RgbImage, BBox) -> BBox,
+) -> Result<Replay, SequenceError> {
+    let mut records = Vec::with_capacity(seq.len());
+    let mut tracker_calls = 0;
+    let mut tracker_time = Duration::ZERO;
+    let mut tracking = false;
+    for (frame, &truth) in seq.groundtruth().iter().enumerate() {
+        let mut record = FrameRecord {
+            frame,
+            clicked: false,
+            tracker: None,
+            iou: None,
+        };
+        match (tracking, truth) {
+            (false, None) => {}
+            (false, Some(truth)) => {
+                let image = seq.frame(frame)?;
+                let start = click_box(&image, truth);
+                let began = Instant::now();
+                let result = tracker.init(&image, start);
+                tracker_time += began.elapsed();
+                tracker_calls += 1;
+                tracking = result.is_ok();
+                record.clicked = true;
+                record.tracker = Some(result.map(|()| start));
+            }
+            (true, truth) => {
+                let image = seq.frame(frame)?;
+                let began = Instant::now();
+                let result = tracker.update(&image);
+                tracker_time += began.elapsed();
+                tracker_calls += 1;
+                tracking = result.is_ok();
+                if let Some(truth) = truth {
+                    let iou = result.as_ref().map_or(0.0, |b| b.iou(&truth));
+                    tracking &= iou >= LOST_BELOW_IOU;
+                    record.iou = Some(iou);
+                }
+                record.tracker = Some(result);
+            }
+        }
+        records.push(record);
+    }
+    let target_frames = seq.groundtruth().iter().filter(|b| b.is_some()).count();
+    Ok(Replay {
+        records,
+        target_frames,
+        tracker_calls,
+        tracker_time,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sequence::SequenceWriter;
+
+    /// A tracker that plays back a script of answers, to test the clicker
+    /// alone.
+    struct Scripted(std::vec::IntoIter<Result<BBox, TrackFailure>>);
+
+    impl Tracker for Scripted {
+        fn init(&mut self, _: &RgbImage, _: BBox) -> Result<(), TrackFailure> {
+            Ok(())
+        }
+        fn update(&mut self, _: &RgbImage) -> Result<BBox, TrackFailure> {
+            self.0.next().expect("update past the script")
+        }
+    }
+
+    #[test]
+    fn clicks_follow_the_contract() {
+        let truth = BBox::new(10.0, 10.0, 10.0, 10.0);
+        let off = BBox::new(40.0, 40.0, 10.0, 10.0);
+        // Frames: 0 absent, 1 click, 2 held, 3 lost (IoU 0), 4 click,
+        // 5 absent + failure, 6 click, 7 failure, 8 click, 9 absent (held), 10 held.
+        let gt = [
+            None,
+            Some(truth),
+            Some(truth),
+            Some(truth),
+            Some(truth),
+            None,
+            Some(truth),
+            Some(truth),
+        ]
+        .into_iter()
+        .chain([Some(truth), None, Some(truth)])
+        .collect::<Vec<_>>();
+        let tmp = tempfile::tempdir().unwrap();
+        let writer = SequenceWriter::create(tmp.path(), gt.len()).unwrap();
+        for i in 0..gt.len() {
+            writer.write_frame(i, &RgbImage::new(64, 64)).unwrap();
+        }
+        writer.finish(&gt, None).unwrap();
+        let seq = Sequence::open(tmp.path()).unwrap();
+        let script = vec![
+            Ok(truth),
+            Ok(off),
+            Err(TrackFailure::NoPoints),
+            Err(TrackFailure::LeftFrame),
+        ]
+        .into_iter()
+        .chain([Ok(truth), Ok(truth)])
+        .collect::<Vec<_>>();
+        let run = replay(&seq, &mut Scripted(script.into_iter()), |_, b| b).unwrap();
+        let clicked: Vec<usize> = run
+            .records
+            .iter()
+            .filter(|r| r.clicked)
+            .map(|r| r.frame)
+            .collect();
+        assert_eq!(clicked, [1, 4, 6, 8]);
+        let scored: Vec<(usize, f64)> = run
+            .records
+            .iter()
+            .filter_map(|r| Some((r.frame, r.iou?)))
+            .collect();
+        assert_eq!(scored, [(2, 1.0), (3, 0.0), (7, 0.0), (10, 1.0)]);
+        assert_eq!((run.clicks(), run.scored_frames(), run.target_frames), (4, 4, 8));
+        assert_eq!(run.mean_iou(), Some(0.5));
+        assert_eq!(run.success(0.5), Some(0.5));
+        assert_eq!(run.tracker_calls, 4 + 6);
+    }
+}

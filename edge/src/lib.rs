@@ -6,8 +6,11 @@
 //! - [`metrics`]: VOC07 AP and the paper's training-benefit metrics;
 //! - [`scenario`]: the procedural aerial renderer (ToOT scenarios and
 //!   pretraining data);
-//! - [`track`]: the `Tracker` interface and Median Flow.
+//! - [`track`]: the `Tracker` interface and Median Flow;
+//! - [`detect`]: the SSD detector; [`train`]: its training and checkpoints.
 
+pub mod detect;
 pub mod geometry;
 pub mod metrics;
 pub mod sequence;
+pub mod train;

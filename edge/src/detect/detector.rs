@@ -1,0 +1,121 @@
+//! Inference: frames in, scored boxes in the frame's pixels out.
+
+use super::encoding::decode;
+use super::nms::{nms, ScoredBox, NMS_IOU};
+use super::priors::Prior;
+use super::ssd::{Ssd, SsdConfig};
+use crate::geometry::BBox;
+use candle_core::{DType, Device, Result, Tensor, D};
+use candle_nn::VarBuilder;
+use image::RgbImage;
+use std::collections::HashMap;
+
+/// Mean colour of PASCAL VOC's training images (RGB, 0..255): the input
+/// normalisation's centre and the colour of the shrink augmentation's canvas.
+pub const MEAN_RGB: [f32; 3] = [123.0, 117.0, 104.0];
+
+/// Per-channel spread the input is divided by (ImageNet's, in 0..255).
+const STD_RGB: [f32; 3] = [58.4, 57.1, 57.4];
+
+/// Detections below this score are dropped (the contract's `detect` floor).
+pub const MIN_SCORE: f64 = 0.01;
+
+/// Highest-scoring candidates that enter NMS, and most boxes kept after it
+/// (SSD's evaluation settings).
+const PRE_NMS: usize = 400;
+const TOP_K: usize = 200;
+
+/// Images -> the network's input (N, 3, S, S): each resized to `size` x
+/// `size` (unless already so) and normalised by [`MEAN_RGB`] and the spread.
+pub fn input_tensor(images: &[&RgbImage], size: usize, device: &Device) -> Result<Tensor> {
+    let side = size as u32;
+    let mut data = Vec::with_capacity(images.len() * 3 * size * size);
+    for image in images {
+        let resized;
+        let image = if image.dimensions() == (side, side) {
+            *image
+        } else {
+            resized = image::imageops::resize(*image, side, side, image::imageops::FilterType::Triangle);
+            &resized
+        };
+        for c in 0..3 {
+            data.extend(image.pixels().map(|p| (p.0[c] as f32 - MEAN_RGB[c]) / STD_RGB[c]));
+        }
+    }
+    Tensor::from_vec(data, (images.len(), 3, size, size), device)
+}
+
+/// An SSD ready for inference, with its default boxes. Immutable: training
+/// publishes a new one after each round.
+#[derive(Debug)]
+pub struct Detector {
+    ssd: Ssd,
+    priors: Vec<Prior>,
+    device: Device,
+}
+
+impl Detector {
+    /// A detector over an already built network.
+    pub fn new(ssd: Ssd, device: Device) -> Self {
+        let priors = ssd.config().priors().generate();
+        Self { ssd, priors, device }
+    }
+
+    /// Builds `config`'s network from named weights (see [`Ssd::new`]).
+    pub fn from_tensors(
+        config: SsdConfig,
+        tensors: HashMap<String, Tensor>,
+        device: &Device,
+    ) -> Result<Self> {
+        let vb = VarBuilder::from_tensors(tensors, DType::F32, device);
+        Ok(Self::new(Ssd::new(vb, config)?, device.clone()))
+    }
+
+    /// The network's configuration.
+    pub fn config(&self) -> SsdConfig {
+        self.ssd.config()
+    }
+
+    /// The device it runs on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Object boxes in `image`, in its pixels, clipped to it, after NMS
+    /// (IoU [`NMS_IOU`]), score >= [`MIN_SCORE`], best first.
+    pub fn detect(&self, image: &RgbImage) -> Result<Vec<ScoredBox>> {
+        let x = input_tensor(&[image], self.config().input_size(), &self.device)?;
+        let (loc, conf) = self.ssd.forward_t(&x, false)?;
+        let scores: Vec<f32> = candle_nn::ops::softmax_last_dim(&conf.squeeze(0)?)?
+            .narrow(D::Minus1, 1, 1)?
+            .flatten_all()?
+            .to_vec1()?;
+        let offsets: Vec<f32> = loc.flatten_all()?.to_vec1()?;
+        let mut candidates: Vec<(usize, f32)> = scores
+            .into_iter()
+            .enumerate()
+            .filter(|&(_, s)| s as f64 >= MIN_SCORE)
+            .collect();
+        candidates.sort_by(|a, b| b.1.total_cmp(&a.1));
+        candidates.truncate(PRE_NMS);
+        let (w, h) = (image.width() as f64, image.height() as f64);
+        let boxes = candidates
+            .into_iter()
+            .filter_map(|(i, score)| {
+                let o = [
+                    offsets[4 * i],
+                    offsets[4 * i + 1],
+                    offsets[4 * i + 2],
+                    offsets[4 * i + 3],
+                ];
+                let b = decode(&self.priors[i], &o);
+                let pixels = BBox::new(b.x * w, b.y * h, b.w * w, b.h * h).clip(w, h)?;
+                Some(ScoredBox {
+                    score: score as f64,
+                    bbox: pixels,
+                })
+            })
+            .collect();
+        Ok(nms(boxes, NMS_IOU, TOP_K))
+    }
+}

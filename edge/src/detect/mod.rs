@@ -1,0 +1,28 @@
+//! The SSD detector (paper Section III-A): default boxes, matching and box
+//! encoding, the MultiBox loss, NMS, the network in two configurations and
+//! inference on frames.
+//!
+//! The heavy tensor operations go through [`ops`], the one place where faster
+//! kernels plug in.
+
+pub mod detector;
+pub mod encoding;
+pub mod loss;
+pub mod nms;
+pub mod ops;
+pub mod priors;
+pub mod ssd;
+
+pub use detector::Detector;
+pub use nms::ScoredBox;
+pub use ssd::{Ssd, SsdConfig};
+
+/// The device called `name`: `cpu`, or `cuda` (GPU 0; needs the `cuda`
+/// feature, else candle refuses with an error saying so).
+pub fn device(name: &str) -> candle_core::Result<candle_core::Device> {
+    match name {
+        "cpu" => Ok(candle_core::Device::Cpu),
+        "cuda" => candle_core::Device::new_cuda(0),
+        other => candle_core::bail!("unknown device {other:?} (expected cpu or cuda)"),
+    }
+}

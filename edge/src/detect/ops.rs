@@ -1,0 +1,155 @@
+//! The tensor operations the detector spends its time in, in one place so
+//! that faster kernels (issue 5: custom CPU ops with forward and backward)
+//! replace candle's reference ops here and nowhere else. Every function must
+//! stay differentiable and work on any device.
+
+use candle_core::{Result, Tensor};
+
+/// Convolution geometry (square kernels, the same on both axes).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvGeometry {
+    /// Kernel side.
+    pub kernel: usize,
+    /// Stride.
+    pub stride: usize,
+    /// Zero padding on each side.
+    pub padding: usize,
+    /// Dilation.
+    pub dilation: usize,
+}
+
+impl ConvGeometry {
+    /// Output side for an input side `n`.
+    pub fn output_size(&self, n: usize) -> usize {
+        (n + 2 * self.padding - self.dilation * (self.kernel - 1) - 1) / self.stride + 1
+    }
+}
+
+/// Dense 2-d convolution: `x` (N, C, H, W), `weight` (O, C, k, k), optional
+/// `bias` (O) -> (N, O, H', W').
+pub fn conv2d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, g: ConvGeometry) -> Result<Tensor> {
+    let y = x.conv2d(weight, g.padding, g.stride, g.dilation, 1)?;
+    match bias {
+        Some(b) => y.broadcast_add(&b.reshape((1, (), 1, 1))?),
+        None => Ok(y),
+    }
+}
+
+/// Max pooling over `kernel x kernel` windows at `stride`, with `padding`
+/// cells of `-inf` on each side and, with `ceil`, one more at the bottom and
+/// right when the windows would not cover the input (Caffe's ceil mode).
+///
+/// Candle's pool has a backward pass only when kernel == stride; other
+/// windows (SSD's 3x3 stride-1 pool5) are built from differentiable ops: the
+/// maximum over the `kernel^2` shifted views of the padded input.
+pub fn max_pool2d(x: &Tensor, kernel: usize, stride: usize, padding: usize, ceil: bool) -> Result<Tensor> {
+    let (_, _, h, w) = x.dims4()?;
+    let extra = |n: usize| usize::from(ceil && (n + 2 * padding - kernel) % stride != 0);
+    let x = pad_neg_inf(x, padding, padding + extra(h), padding, padding + extra(w))?;
+    if kernel == stride {
+        return x.max_pool2d(kernel);
+    }
+    if stride != 1 {
+        candle_core::bail!("max_pool2d: kernel {kernel} with stride {stride} is not supported");
+    }
+    let (_, _, ph, pw) = x.dims4()?;
+    let (oh, ow) = (ph - kernel + 1, pw - kernel + 1);
+    let mut y = x.narrow(2, 0, oh)?.narrow(3, 0, ow)?;
+    for dy in 0..kernel {
+        for dx in 0..kernel {
+            if dy + dx > 0 {
+                y = y.maximum(&x.narrow(2, dy, oh)?.narrow(3, dx, ow)?)?;
+            }
+        }
+    }
+    Ok(y)
+}
+
+/// Pads the last two dimensions with `-inf` (the identity of max).
+fn pad_neg_inf(x: &Tensor, top: usize, bottom: usize, left: usize, right: usize) -> Result<Tensor> {
+    let pad = |x: Tensor, dim: usize, before: usize, after: usize| -> Result<Tensor> {
+        if before + after == 0 {
+            return Ok(x);
+        }
+        let mut shape = x.dims().to_vec();
+        let side = |n: usize, shape: &mut Vec<usize>| -> Result<Tensor> {
+            shape[dim] = n;
+            Tensor::full(f32::NEG_INFINITY, shape.as_slice(), x.device())?.to_dtype(x.dtype())
+        };
+        let mut parts = Vec::with_capacity(3);
+        if before > 0 {
+            parts.push(side(before, &mut shape)?);
+        }
+        parts.push(x.clone());
+        if after > 0 {
+            parts.push(side(after, &mut shape)?);
+        }
+        Tensor::cat(&parts, dim)
+    };
+    pad(pad(x.clone(), 2, top, bottom)?, 3, left, right)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    #[test]
+    fn stride_one_pool_matches_a_direct_loop_and_has_a_gradient() -> Result<()> {
+        let dev = Device::Cpu;
+        let data: Vec<f32> = (0..2 * 5 * 6).map(|i| ((i * 37) % 23) as f32 - 11.0).collect();
+        let x = Var::from_vec(data.clone(), (1, 2, 5, 6), &dev)?;
+        let y = max_pool2d(x.as_tensor(), 3, 1, 1, false)?;
+        assert_eq!(y.dims(), [1, 2, 5, 6]);
+        let got: Vec<f32> = y.flatten_all()?.to_vec1()?;
+        let at = |c: usize, i: isize, j: isize| -> f32 {
+            if (0..5).contains(&i) && (0..6).contains(&j) {
+                data[c * 30 + i as usize * 6 + j as usize]
+            } else {
+                f32::NEG_INFINITY
+            }
+        };
+        for c in 0..2 {
+            for i in 0..5isize {
+                for j in 0..6isize {
+                    let want = (-1..=1)
+                        .flat_map(|dy| (-1..=1).map(move |dx| (dy, dx)))
+                        .map(|(dy, dx)| at(c, i + dy, j + dx))
+                        .fold(f32::NEG_INFINITY, f32::max);
+                    assert_eq!(got[c * 30 + i as usize * 6 + j as usize], want);
+                }
+            }
+        }
+        let grads = y.sum_all()?.backward()?;
+        let g: Vec<f32> = grads.get(&x).expect("gradient").flatten_all()?.to_vec1()?;
+        // Each output's gradient goes to its window's maximum: the total is the output count.
+        assert!((g.iter().sum::<f32>() - 60.0).abs() < 1e-4);
+        Ok(())
+    }
+
+    #[test]
+    fn ceil_mode_keeps_the_last_partial_window() -> Result<()> {
+        let x = Tensor::arange(0f32, 25.0, &Device::Cpu)?.reshape((1, 1, 5, 5))?;
+        let y = max_pool2d(&x, 2, 2, 0, true)?;
+        assert_eq!(y.dims(), [1, 1, 3, 3]);
+        assert_eq!(
+            y.flatten_all()?.to_vec1::<f32>()?,
+            [6.0, 8.0, 9.0, 16.0, 18.0, 19.0, 21.0, 23.0, 24.0]
+        );
+        assert_eq!(max_pool2d(&x, 2, 2, 0, false)?.dims(), [1, 1, 2, 2]);
+        Ok(())
+    }
+
+    #[test]
+    fn conv_geometry_output_sizes() {
+        let g = |kernel, stride, padding, dilation| ConvGeometry {
+            kernel,
+            stride,
+            padding,
+            dilation,
+        };
+        assert_eq!(g(3, 2, 1, 1).output_size(75), 38);
+        assert_eq!(g(3, 1, 6, 6).output_size(19), 19);
+        assert_eq!(g(3, 1, 0, 1).output_size(3), 1);
+    }
+}

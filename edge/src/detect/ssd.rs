@@ -1,0 +1,458 @@
+//! SSD (Liu et al. 2016): a convolutional backbone whose feature maps at six
+//! scales each feed a box head (4 offsets per default box) and a class head
+//! (background + objects per default box).
+//!
+//! One type, [`Ssd`], built from a layer list; the configurations
+//! ([`SsdConfig`]) differ only in that list:
+//! - `ssd300-vgg16`: the paper's SSD300 with VGG-16 (pool5 3x3 stride 1,
+//!   dilated fc6, L2-normalised conv4_3), 30.4 G multiply-adds per image;
+//! - `ssd-light` (the default): a dense, narrow VGG-style stack with
+//!   BatchNorm and stride-2 convolutions instead of pools, for CPU real time
+//!   (see [`SsdConfig::Light`]).
+
+use super::ops::{self, ConvGeometry};
+use super::priors::PriorConfig;
+use candle_core::{Module, ModuleT, Result, Tensor};
+use candle_nn::{BatchNorm, VarBuilder};
+
+/// Classes the heads score: background and one class-agnostic object.
+pub const NUM_CLASSES: usize = 2;
+
+/// One step of a backbone.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Layer {
+    /// Convolution, then BatchNorm when `bn`, then ReLU.
+    Conv {
+        /// Output channels.
+        out: usize,
+        /// Kernel, stride, padding, dilation.
+        geometry: ConvGeometry,
+        /// BatchNorm after the convolution (which then has no bias).
+        bn: bool,
+    },
+    /// Max pooling (see [`ops::max_pool2d`]).
+    Pool {
+        /// Window side.
+        kernel: usize,
+        /// Stride.
+        stride: usize,
+        /// `-inf` padding on each side.
+        padding: usize,
+        /// Caffe's ceil mode.
+        ceil: bool,
+    },
+    /// The activation here feeds the next pair of heads; with `l2norm`
+    /// through a channel-wise L2 normalisation with a learned scale (SSD's
+    /// conv4_3, whose activations are much larger than the later maps').
+    Source {
+        /// Normalise before the heads.
+        l2norm: bool,
+    },
+}
+
+/// A `k x k` convolution with ReLU, stride `s`, padding `p`.
+const fn conv(out: usize, k: usize, s: usize, p: usize, bn: bool) -> Layer {
+    Layer::Conv {
+        out,
+        geometry: ConvGeometry {
+            kernel: k,
+            stride: s,
+            padding: p,
+            dilation: 1,
+        },
+        bn,
+    }
+}
+
+const SOURCE: Layer = Layer::Source { l2norm: false };
+const POOL: Layer = Layer::Pool {
+    kernel: 2,
+    stride: 2,
+    padding: 0,
+    ceil: false,
+};
+
+/// The detector configurations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum SsdConfig {
+    /// The paper's SSD300 with VGG-16, for a GPU.
+    Ssd300Vgg16,
+    /// The CPU default: 300 x 300 input, a dense VGG-style stack of 3x3
+    /// convolutions with BatchNorm, 16 to 256 channels, stride-2
+    /// convolutions to the same six maps as SSD300 (38, 19, 10, 5, 3, 1) and
+    /// SSD300's default boxes. Dense rather than depthwise because candle
+    /// runs grouped convolutions one group at a time; about 1.4 M
+    /// parameters and 0.6 G multiply-adds per image ([`Ssd::macs`]).
+    Light,
+}
+
+impl SsdConfig {
+    /// Every configuration.
+    pub const ALL: [SsdConfig; 2] = [SsdConfig::Ssd300Vgg16, SsdConfig::Light];
+
+    /// The name used on the command line and in checkpoints.
+    pub fn name(&self) -> &'static str {
+        match self {
+            SsdConfig::Ssd300Vgg16 => "ssd300-vgg16",
+            SsdConfig::Light => "ssd-light",
+        }
+    }
+
+    /// The configuration called `name`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.name() == name)
+    }
+
+    /// Side of the square input, in pixels.
+    pub fn input_size(&self) -> usize {
+        300
+    }
+
+    /// The default boxes, one layer per [`Layer::Source`].
+    pub fn priors(&self) -> PriorConfig {
+        PriorConfig::ssd300()
+    }
+
+    /// The backbone, input to last source.
+    pub fn layers(&self) -> Vec<Layer> {
+        match self {
+            SsdConfig::Ssd300Vgg16 => {
+                let c = |out| conv(out, 3, 1, 1, false);
+                let mut l = vec![c(64), c(64), POOL, c(128), c(128), POOL, c(256), c(256), c(256)];
+                l.push(Layer::Pool {
+                    kernel: 2,
+                    stride: 2,
+                    padding: 0,
+                    ceil: true,
+                }); // 75 -> 38
+                l.extend([c(512), c(512), c(512), Layer::Source { l2norm: true }, POOL]);
+                l.extend([
+                    c(512),
+                    c(512),
+                    c(512),
+                    Layer::Pool {
+                        kernel: 3,
+                        stride: 1,
+                        padding: 1,
+                        ceil: false,
+                    },
+                ]);
+                // fc6 as a 3x3 convolution dilated 6, fc7 as 1x1.
+                let fc6 = ConvGeometry {
+                    kernel: 3,
+                    stride: 1,
+                    padding: 6,
+                    dilation: 6,
+                };
+                l.extend([
+                    Layer::Conv {
+                        out: 1024,
+                        geometry: fc6,
+                        bn: false,
+                    },
+                    conv(1024, 1, 1, 0, false),
+                    SOURCE,
+                ]);
+                l.extend([conv(256, 1, 1, 0, false), conv(512, 3, 2, 1, false), SOURCE]);
+                l.extend([conv(128, 1, 1, 0, false), conv(256, 3, 2, 1, false), SOURCE]);
+                l.extend([conv(128, 1, 1, 0, false), conv(256, 3, 1, 0, false), SOURCE]);
+                l.extend([conv(128, 1, 1, 0, false), conv(256, 3, 1, 0, false), SOURCE]);
+                l
+            }
+            SsdConfig::Light => {
+                let c = |out, s| conv(out, 3, s, 1, true);
+                let mut l = vec![c(16, 2), c(32, 2), c(32, 1)]; // 300 -> 150 -> 75
+                l.extend([c(64, 2), c(64, 1), c(64, 1), SOURCE]); // 38
+                l.extend([c(128, 2), c(128, 1), c(128, 1), SOURCE]); // 19
+                l.extend([c(256, 2), c(256, 1), SOURCE]); // 10
+                l.extend([conv(64, 1, 1, 0, true), c(128, 2), SOURCE]); // 5
+                l.extend([conv(64, 1, 1, 0, true), conv(128, 3, 1, 0, true), SOURCE]); // 3
+                l.extend([conv(64, 1, 1, 0, true), conv(128, 3, 1, 0, true), SOURCE]); // 1
+                l
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for SsdConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A convolution's weights and geometry.
+#[derive(Clone, Debug)]
+struct Conv {
+    weight: Tensor,
+    bias: Option<Tensor>,
+    geometry: ConvGeometry,
+}
+
+impl Conv {
+    fn new(vb: VarBuilder, cin: usize, cout: usize, geometry: ConvGeometry, bias: bool) -> Result<Self> {
+        let k = geometry.kernel;
+        // Kaiming-uniform for ReLU, as candle_nn::conv2d.
+        let bound = (6.0 / (cin * k * k) as f64).sqrt() / 2f64.sqrt();
+        let init = candle_nn::Init::Uniform {
+            lo: -bound,
+            up: bound,
+        };
+        let weight = vb.get_with_hints((cout, cin, k, k), "weight", init)?;
+        let bias = bias
+            .then(|| vb.get_with_hints(cout, "bias", candle_nn::Init::Const(0.0)))
+            .transpose()?;
+        Ok(Self {
+            weight,
+            bias,
+            geometry,
+        })
+    }
+}
+
+impl Module for Conv {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        ops::conv2d(x, &self.weight, self.bias.as_ref(), self.geometry)
+    }
+}
+
+/// A built backbone step.
+#[derive(Clone, Debug)]
+enum Block {
+    Conv {
+        conv: Conv,
+        bn: Option<BatchNorm>,
+    },
+    Pool {
+        kernel: usize,
+        stride: usize,
+        padding: usize,
+        ceil: bool,
+    },
+    Source {
+        scale: Option<Tensor>,
+    },
+}
+
+/// One feature map's box and class heads (3x3 convolutions).
+#[derive(Clone, Debug)]
+struct Head {
+    loc: Conv,
+    conf: Conv,
+}
+
+impl Head {
+    /// `x` (N, C, H, W) -> offsets (N, H W A, 4) and logits (N, H W A, classes),
+    /// in the priors' order: row, column, box.
+    fn forward(&self, x: &Tensor) -> Result<(Tensor, Tensor)> {
+        let n = x.dim(0)?;
+        let flat = |y: Tensor, last: usize| y.permute((0, 2, 3, 1))?.reshape((n, (), last));
+        Ok((
+            flat(self.loc.forward(x)?, 4)?,
+            flat(self.conf.forward(x)?, NUM_CLASSES)?,
+        ))
+    }
+}
+
+/// The SSD network.
+#[derive(Clone, Debug)]
+pub struct Ssd {
+    config: SsdConfig,
+    blocks: Vec<Block>,
+    heads: Vec<Head>,
+}
+
+impl Ssd {
+    /// Builds `config`'s network with weights from `vb`: `layers.{i}.conv`,
+    /// `layers.{i}.bn`, `layers.{i}.scale` (L2 norm) for backbone step `i`, and
+    /// `loc.{k}`, `conf.{k}` for the heads of source `k`.
+    pub fn new(vb: VarBuilder, config: SsdConfig) -> Result<Self> {
+        let priors = config.priors();
+        let (mut blocks, mut heads) = (Vec::new(), Vec::new());
+        let mut channels = 3;
+        for (i, layer) in config.layers().into_iter().enumerate() {
+            let vb = vb.pp("layers").pp(i);
+            blocks.push(match layer {
+                Layer::Conv { out, geometry, bn } => {
+                    let conv = Conv::new(vb.pp("conv"), channels, out, geometry, !bn)?;
+                    let bn = bn
+                        .then(|| candle_nn::batch_norm(out, 1e-5, vb.pp("bn")))
+                        .transpose()?;
+                    channels = out;
+                    Block::Conv { conv, bn }
+                }
+                Layer::Pool {
+                    kernel,
+                    stride,
+                    padding,
+                    ceil,
+                } => Block::Pool {
+                    kernel,
+                    stride,
+                    padding,
+                    ceil,
+                },
+                Layer::Source { l2norm } => {
+                    let k = heads.len();
+                    let Some(prior_layer) = priors.layers.get(k) else {
+                        candle_core::bail!("{config}: more sources than prior layers");
+                    };
+                    let boxes = prior_layer.boxes_per_cell();
+                    let g = ConvGeometry {
+                        kernel: 3,
+                        stride: 1,
+                        padding: 1,
+                        dilation: 1,
+                    };
+                    heads.push(Head {
+                        loc: Conv::new(vb.root().pp("loc").pp(k), channels, boxes * 4, g, true)?,
+                        conf: Conv::new(vb.root().pp("conf").pp(k), channels, boxes * NUM_CLASSES, g, true)?,
+                    });
+                    let scale = l2norm
+                        .then(|| vb.get_with_hints(channels, "scale", candle_nn::Init::Const(20.0)))
+                        .transpose()?;
+                    Block::Source { scale }
+                }
+            });
+        }
+        if heads.len() != priors.layers.len() {
+            candle_core::bail!(
+                "{config}: {} sources for {} prior layers",
+                heads.len(),
+                priors.layers.len()
+            );
+        }
+        Ok(Self {
+            config,
+            blocks,
+            heads,
+        })
+    }
+
+    /// The configuration this network was built from.
+    pub fn config(&self) -> SsdConfig {
+        self.config
+    }
+
+    /// `x` (N, 3, S, S), normalised ([`super::detector::normalise`]) ->
+    /// box offsets (N, P, 4) and class logits (N, P, [`NUM_CLASSES`]) for
+    /// the P priors. `train` selects BatchNorm's batch statistics (and
+    /// updates its running ones).
+    pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<(Tensor, Tensor)> {
+        let (mut locs, mut confs) = (Vec::new(), Vec::new());
+        let mut x = x.clone();
+        let mut heads = self.heads.iter();
+        for block in &self.blocks {
+            match block {
+                Block::Conv { conv, bn } => {
+                    x = conv.forward(&x)?;
+                    if let Some(bn) = bn {
+                        x = bn.forward_t(&x, train)?;
+                    }
+                    x = x.relu()?;
+                }
+                Block::Pool {
+                    kernel,
+                    stride,
+                    padding,
+                    ceil,
+                } => {
+                    x = ops::max_pool2d(&x, *kernel, *stride, *padding, *ceil)?;
+                }
+                Block::Source { scale } => {
+                    let head = heads.next().expect("one head per source, checked in new");
+                    let (loc, conf) = match scale {
+                        Some(s) => head.forward(&l2_normalise(&x, s)?)?,
+                        None => head.forward(&x)?,
+                    };
+                    locs.push(loc);
+                    confs.push(conf);
+                }
+            }
+        }
+        Ok((Tensor::cat(&locs, 1)?, Tensor::cat(&confs, 1)?))
+    }
+
+    /// Multiply-adds of one forward pass of one image (convolutions only;
+    /// BatchNorm, ReLU and pooling are a few percent more).
+    pub fn macs(config: SsdConfig) -> u64 {
+        let priors = config.priors();
+        let (mut c, mut n) = (3usize, config.input_size());
+        let mut sources = 0;
+        let mut total = 0u64;
+        let conv_macs =
+            |cin: usize, cout: usize, k: usize, side: usize| (side * side * cout * cin * k * k) as u64;
+        for layer in config.layers() {
+            match layer {
+                Layer::Conv { out, geometry, .. } => {
+                    n = geometry.output_size(n);
+                    total += conv_macs(c, out, geometry.kernel, n);
+                    c = out;
+                }
+                Layer::Pool {
+                    kernel,
+                    stride,
+                    padding,
+                    ceil,
+                } => {
+                    let span = n + 2 * padding - kernel;
+                    n = span / stride + 1 + usize::from(ceil && span % stride != 0);
+                }
+                Layer::Source { .. } => {
+                    let boxes = priors.layers[sources].boxes_per_cell();
+                    total += conv_macs(c, boxes * (4 + NUM_CLASSES), 3, n);
+                    sources += 1;
+                }
+            }
+        }
+        total
+    }
+}
+
+/// Channel-wise L2 normalisation with a learned per-channel `scale` (C).
+fn l2_normalise(x: &Tensor, scale: &Tensor) -> Result<Tensor> {
+    let norm = (x.sqr()?.sum_keepdim(1)?.sqrt()? + 1e-10)?;
+    x.broadcast_div(&norm)?
+        .broadcast_mul(&scale.reshape((1, (), 1, 1))?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device};
+    use candle_nn::VarMap;
+
+    #[test]
+    fn vgg16_cost_matches_the_published_figure() {
+        // SSD300-VGG16 for VOC's 21 classes: 31.4 G multiply-adds (62.8 GFLOP)
+        // per image; 19 fewer classes save 0.95 G in the class heads.
+        let gmacs = Ssd::macs(SsdConfig::Ssd300Vgg16) as f64 / 1e9;
+        assert!((30.3..30.6).contains(&gmacs), "{gmacs}");
+        let light = Ssd::macs(SsdConfig::Light) as f64 / 1e9;
+        assert!(light < 1.0, "{light}");
+    }
+
+    #[test]
+    fn names_round_trip() {
+        for c in SsdConfig::ALL {
+            assert_eq!(SsdConfig::from_name(c.name()), Some(c));
+        }
+        assert_eq!(SsdConfig::from_name("yolo"), None);
+    }
+
+    #[test]
+    fn light_outputs_one_row_per_prior() -> Result<()> {
+        let dev = Device::Cpu;
+        let varmap = VarMap::new();
+        let ssd = Ssd::new(
+            VarBuilder::from_varmap(&varmap, DType::F32, &dev),
+            SsdConfig::Light,
+        )?;
+        let x = Tensor::randn(0f32, 1.0, (1, 3, 300, 300), &dev)?;
+        let (loc, conf) = ssd.forward_t(&x, false)?;
+        assert_eq!(loc.dims(), [1, 8732, 4]);
+        assert_eq!(conf.dims(), [1, 8732, NUM_CLASSES]);
+        let params: usize = varmap.all_vars().iter().map(|v| v.elem_count()).sum();
+        assert!((1_000_000..2_000_000).contains(&params), "{params}");
+        Ok(())
+    }
+}

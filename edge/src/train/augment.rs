@@ -1,0 +1,253 @@
+//! Data augmentation of Section III-A: random crop keeping at least a quarter
+//! of the box, mirror with p = 0.5, hue / saturation / contrast / brightness
+//! jitter, and (pretraining, and the online batch's rescaled frame) shrinking
+//! onto a canvas of the mean colour.
+
+use crate::detect::detector::MEAN_RGB;
+use crate::geometry::BBox;
+use image::{imageops, Rgb, RgbImage};
+use rand::Rng;
+
+/// A training image and its object boxes, in its pixels.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sample {
+    /// The image.
+    pub image: RgbImage,
+    /// Object boxes.
+    pub boxes: Vec<BBox>,
+}
+
+/// Share of each box a random crop must keep (the paper's "minimum IoU of the
+/// crop to the box" is, in the SSD-TensorFlow code it used, TensorFlow's
+/// `min_object_covered`: the covered fraction of the box). Boxes covered less
+/// are dropped from the crop.
+pub const MIN_COVERED: f64 = 0.25;
+
+/// Tries at finding a valid crop before the image is left uncropped.
+const CROP_TRIES: usize = 50;
+
+/// The pretraining shrink factor and its probability.
+pub const PRETRAIN_SHRINK: f64 = 0.25;
+
+/// The full pretraining augmentation: jitter, shrink to 1/4 with p = 0.5,
+/// crop, mirror.
+pub fn pretraining(sample: &Sample, rng: &mut impl Rng) -> Sample {
+    let mut s = photometric(sample, rng);
+    if rng.random_bool(0.5) {
+        s = shrink_onto_canvas(&s, PRETRAIN_SHRINK, rng);
+    }
+    mirror(&random_crop(&s, rng), rng)
+}
+
+/// The augmentation of the online batch's duplicates: jitter, crop, mirror.
+pub fn online(sample: &Sample, rng: &mut impl Rng) -> Sample {
+    mirror(&random_crop(&photometric(sample, rng), rng), rng)
+}
+
+/// A random crop of 10 % to 100 % of the area with aspect ratio 0.6 to 1.67
+/// (SSD-TensorFlow's ranges) that keeps [`MIN_COVERED`] of every box, the
+/// boxes clipped to it. Without boxes any such crop is valid.
+pub fn random_crop(sample: &Sample, rng: &mut impl Rng) -> Sample {
+    let (w, h) = (sample.image.width() as f64, sample.image.height() as f64);
+    for _ in 0..CROP_TRIES {
+        let area = rng.random_range(0.1..=1.0) * w * h;
+        let ratio = rng.random_range(0.6f64..1.67);
+        let (cw, ch) = (
+            (area * ratio).sqrt().min(w).floor(),
+            (area / ratio).sqrt().min(h).floor(),
+        );
+        if cw < 1.0 || ch < 1.0 {
+            continue;
+        }
+        let (cx, cy) = (
+            rng.random_range(0.0..=w - cw).floor(),
+            rng.random_range(0.0..=h - ch).floor(),
+        );
+        let crop = BBox::new(cx, cy, cw, ch);
+        let covered = |b: &BBox| b.intersection(&crop).map_or(0.0, |i| i.area()) / b.area();
+        if sample.boxes.iter().any(|b| covered(b) < MIN_COVERED) {
+            continue;
+        }
+        let image = imageops::crop_imm(&sample.image, cx as u32, cy as u32, cw as u32, ch as u32).to_image();
+        let boxes = sample
+            .boxes
+            .iter()
+            .filter_map(|b| b.intersection(&crop))
+            .map(|b| BBox::new(b.x - cx, b.y - cy, b.w, b.h))
+            .collect();
+        return Sample { image, boxes };
+    }
+    sample.clone()
+}
+
+/// Horizontal mirror with p = 0.5.
+pub fn mirror(sample: &Sample, rng: &mut impl Rng) -> Sample {
+    if !rng.random_bool(0.5) {
+        return sample.clone();
+    }
+    let w = sample.image.width() as f64;
+    Sample {
+        image: imageops::flip_horizontal(&sample.image),
+        boxes: sample
+            .boxes
+            .iter()
+            .map(|b| BBox::new(w - b.right(), b.y, b.w, b.h))
+            .collect(),
+    }
+}
+
+/// The image scaled by `factor` (<= 1) placed at a random spot of a canvas of
+/// its own size in [`MEAN_RGB`], the boxes moved with it.
+pub fn shrink_onto_canvas(sample: &Sample, factor: f64, rng: &mut impl Rng) -> Sample {
+    let (w, h) = sample.image.dimensions();
+    let (sw, sh) = (
+        ((w as f64 * factor).round() as u32).max(1),
+        ((h as f64 * factor).round() as u32).max(1),
+    );
+    let small = imageops::resize(&sample.image, sw, sh, imageops::FilterType::Triangle);
+    let (ox, oy) = (rng.random_range(0..=w - sw), rng.random_range(0..=h - sh));
+    let mut canvas = RgbImage::from_pixel(w, h, Rgb(MEAN_RGB.map(|c| c as u8)));
+    imageops::replace(&mut canvas, &small, ox as i64, oy as i64);
+    let (fx, fy) = (sw as f64 / w as f64, sh as f64 / h as f64);
+    let boxes = sample
+        .boxes
+        .iter()
+        .map(|b| BBox::new(ox as f64 + b.x * fx, oy as f64 + b.y * fy, b.w * fx, b.h * fy))
+        .collect();
+    Sample { image: canvas, boxes }
+}
+
+/// SSD's photometric distortion: each of brightness (+-32), contrast
+/// (x 0.5..1.5), saturation (x 0.5..1.5) and hue (+-18 degrees) with p = 0.5.
+/// Boxes are unchanged.
+pub fn photometric(sample: &Sample, rng: &mut impl Rng) -> Sample {
+    let mut maybe = |lo: f32, hi: f32, identity: f32| {
+        if rng.random_bool(0.5) {
+            rng.random_range(lo..hi)
+        } else {
+            identity
+        }
+    };
+    let brightness = maybe(-32.0, 32.0, 0.0);
+    let contrast = maybe(0.5, 1.5, 1.0);
+    let saturation = maybe(0.5, 1.5, 1.0);
+    let (sin, cos) = maybe(-18.0, 18.0, 0.0).to_radians().sin_cos();
+    let mut image = sample.image.clone();
+    for p in image.pixels_mut() {
+        let [r, g, b] = p.0.map(|c| c as f32 * contrast + brightness);
+        // Saturation and hue act on the chroma plane of YIQ: scale, rotate.
+        let y = 0.299 * r + 0.587 * g + 0.114 * b;
+        let (i, q) = (
+            0.596 * r - 0.274 * g - 0.322 * b,
+            0.211 * r - 0.523 * g + 0.312 * b,
+        );
+        let (i, q) = (saturation * (i * cos - q * sin), saturation * (i * sin + q * cos));
+        let rgb = [
+            y + 0.956 * i + 0.621 * q,
+            y - 0.272 * i - 0.647 * q,
+            y - 1.106 * i + 1.703 * q,
+        ];
+        p.0 = rgb.map(|c| c.round().clamp(0.0, 255.0) as u8);
+    }
+    Sample {
+        image,
+        boxes: sample.boxes.clone(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// A 64 x 48 image, black except a white box at 20..30 x 10..26.
+    fn sample() -> Sample {
+        let b = BBox::new(20.0, 10.0, 10.0, 16.0);
+        let image = RgbImage::from_fn(64, 48, |x, y| {
+            if (20..30).contains(&x) && (10..26).contains(&y) {
+                Rgb([255, 255, 255])
+            } else {
+                Rgb([0, 0, 0])
+            }
+        });
+        Sample {
+            image,
+            boxes: vec![b],
+        }
+    }
+
+    /// The bounding box of the white pixels.
+    fn white(image: &RgbImage) -> BBox {
+        let pts: Vec<(u32, u32)> = image
+            .enumerate_pixels()
+            .filter(|p| p.2 .0[0] > 200)
+            .map(|p| (p.0, p.1))
+            .collect();
+        let (x0, x1) = (
+            pts.iter().map(|p| p.0).min().unwrap(),
+            pts.iter().map(|p| p.0).max().unwrap(),
+        );
+        let (y0, y1) = (
+            pts.iter().map(|p| p.1).min().unwrap(),
+            pts.iter().map(|p| p.1).max().unwrap(),
+        );
+        BBox::from_corners(x0 as f64, y0 as f64, x1 as f64 + 1.0, y1 as f64 + 1.0)
+    }
+
+    #[test]
+    fn geometric_augmentations_move_boxes_with_the_pixels() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let s = sample();
+        for _ in 0..20 {
+            let c = random_crop(&s, &mut rng);
+            assert_eq!(c.boxes.len(), 1);
+            let kept = c.boxes[0].area() / s.boxes[0].area();
+            assert!(kept >= MIN_COVERED - 1e-9, "{kept}");
+            assert_eq!(white(&c.image), c.boxes[0]);
+            let m = mirror(&c, &mut rng);
+            assert_eq!(white(&m.image), m.boxes[0]);
+        }
+        let shrunk = shrink_onto_canvas(&s, 0.5, &mut rng);
+        assert_eq!(shrunk.image.dimensions(), (64, 48));
+        let (got, want) = (white(&shrunk.image), shrunk.boxes[0]);
+        assert!(
+            (got.x - want.x).abs() <= 1.0 && (got.w - want.w).abs() <= 1.0,
+            "{got:?} {want:?}"
+        );
+        assert_eq!(want.w, 5.0);
+        assert_eq!(*shrunk.image.get_pixel(0, 0), *shrunk.image.get_pixel(63, 47));
+    }
+
+    #[test]
+    fn photometric_jitter_keeps_boxes_and_changes_pixels() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let s = Sample {
+            image: RgbImage::from_pixel(8, 8, Rgb([200, 60, 30])),
+            boxes: sample().boxes,
+        };
+        let changed = (0..10)
+            .filter(|_| photometric(&s, &mut rng).image != s.image)
+            .count();
+        assert!(changed >= 5, "{changed}");
+        assert_eq!(photometric(&s, &mut rng).boxes, s.boxes);
+    }
+
+    #[test]
+    fn pipelines_keep_a_box_inside_the_image() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..20 {
+            for out in [pretraining(&sample(), &mut rng), online(&sample(), &mut rng)] {
+                let (w, h) = out.image.dimensions();
+                let b = out.boxes[0];
+                assert!(
+                    b.is_valid()
+                        && b.x >= 0.0
+                        && b.y >= 0.0
+                        && b.right() <= w as f64
+                        && b.bottom() <= h as f64
+                );
+            }
+        }
+    }
+}

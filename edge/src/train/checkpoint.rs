@@ -1,0 +1,342 @@
+//! Checkpoints: `NAME.safetensors` (the weights, BatchNorm statistics
+//! included), `NAME.json` (the sidecar: configuration, rounds trained,
+//! source, and a hash of each tensor file) and, when the optimizer state is
+//! kept, `NAME.adam.safetensors` (Adam's moments).
+//!
+//! Every file is written to a temporary name and renamed into place, the
+//! sidecar last; loading checks the sidecar's hashes and every tensor's name
+//! and shape against the configuration before anything is used, so a torn,
+//! corrupt or mismatched checkpoint is refused and never half-loaded.
+
+use super::adam::AdamParams;
+use super::online::Trainer;
+use crate::detect::{Detector, SsdConfig};
+use candle_core::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+/// Version of the sidecar's layout.
+pub const FORMAT: u32 = 1;
+
+/// The sidecar.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Metadata {
+    /// [`FORMAT`].
+    pub format: u32,
+    /// The network's configuration name ([`SsdConfig::name`]).
+    pub config: String,
+    /// Online rounds trained.
+    pub rounds: u64,
+    /// Where the weights come from (free text: a command, a checkpoint).
+    pub source: String,
+    /// FNV-1a hash of the weights file, hex.
+    pub weights_fnv1a: String,
+    /// The optimizer state, when saved.
+    pub optimizer: Option<OptimizerState>,
+}
+
+/// The saved optimizer's step count and moments file hash.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OptimizerState {
+    /// Adam steps taken.
+    pub steps: u64,
+    /// FNV-1a hash of the moments file, hex.
+    pub fnv1a: String,
+}
+
+/// Why a checkpoint could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file is not what its sidecar or the configuration says.
+    #[error("{path}: {message}")]
+    Invalid {
+        /// The offending file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A tensor operation failed.
+    #[error("{path}: {source}")]
+    Tensor {
+        /// The file being written or read.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: candle_core::Error,
+    },
+}
+
+/// The sidecar of weights file `weights` (`NAME.safetensors` -> `NAME.json`).
+pub fn sidecar_path(weights: &Path) -> PathBuf {
+    weights.with_extension("json")
+}
+
+/// The optimizer file of weights file `weights` (`NAME.adam.safetensors`).
+pub fn optimizer_path(weights: &Path) -> PathBuf {
+    weights.with_extension("adam.safetensors")
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn tensor_err(path: &Path) -> impl FnOnce(candle_core::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Tensor {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn invalid(path: &Path, message: impl Into<String>) -> CheckpointError {
+    CheckpointError::Invalid {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+/// 64-bit FNV-1a, hex: detects a torn or swapped file, not an adversary.
+fn fnv1a(bytes: &[u8]) -> String {
+    let hash = bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+    });
+    format!("{hash:016x}")
+}
+
+/// The temporary name `path` is written under before the rename.
+fn temp_path(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".tmp{}", std::process::id()));
+    path.with_file_name(name)
+}
+
+/// Writes `tensors` to a temporary file next to `path`; returns it and the hash.
+fn write_tensors(
+    tensors: &HashMap<String, Tensor>,
+    path: &Path,
+) -> Result<(PathBuf, String), CheckpointError> {
+    let tmp = temp_path(path);
+    candle_core::safetensors::save(tensors, &tmp).map_err(tensor_err(path))?;
+    let hash = fnv1a(&fs::read(&tmp).map_err(io(&tmp))?);
+    Ok((tmp, hash))
+}
+
+/// Saves `trainer`'s weights to `path` (`NAME.safetensors`), its sidecar
+/// and, with `optimizer`, Adam's state. `source` says where the weights come
+/// from.
+pub fn save(
+    trainer: &Trainer,
+    path: &Path,
+    source: &str,
+    optimizer: bool,
+) -> Result<Metadata, CheckpointError> {
+    let weights = trainer.weights().map_err(tensor_err(path))?;
+    let mut renames = Vec::new();
+    let (tmp, weights_fnv1a) = write_tensors(&weights, path)?;
+    renames.push((tmp, path.to_path_buf()));
+    let optimizer = if optimizer {
+        let opt_path = optimizer_path(path);
+        let (tmp, fnv1a) = write_tensors(&trainer.adam().moments(), &opt_path)?;
+        renames.push((tmp, opt_path));
+        Some(OptimizerState {
+            steps: trainer.adam().steps(),
+            fnv1a,
+        })
+    } else {
+        None
+    };
+    let meta = Metadata {
+        format: FORMAT,
+        config: trainer.config().name().to_string(),
+        rounds: trainer.rounds(),
+        source: source.to_string(),
+        weights_fnv1a,
+        optimizer,
+    };
+    let side = sidecar_path(path);
+    let tmp = temp_path(&side);
+    let json = serde_json::to_string_pretty(&meta).expect("metadata serialises");
+    fs::write(&tmp, json + "\n").map_err(io(&tmp))?;
+    renames.push((tmp, side));
+    for (from, to) in renames {
+        fs::rename(&from, &to).map_err(io(&to))?;
+    }
+    Ok(meta)
+}
+
+/// Reads the sidecar of `path`.
+pub fn read_metadata(path: &Path) -> Result<Metadata, CheckpointError> {
+    let side = sidecar_path(path);
+    let text = fs::read_to_string(&side).map_err(io(&side))?;
+    let meta: Metadata =
+        serde_json::from_str(&text).map_err(|e| invalid(&side, format!("not a checkpoint sidecar: {e}")))?;
+    if meta.format != FORMAT {
+        return Err(invalid(
+            &side,
+            format!("format {} (this build reads {FORMAT})", meta.format),
+        ));
+    }
+    Ok(meta)
+}
+
+/// Reads a tensor file whose hash must be `hash`.
+fn read_tensors(
+    path: &Path,
+    hash: &str,
+    device: &Device,
+) -> Result<HashMap<String, Tensor>, CheckpointError> {
+    let bytes = fs::read(path).map_err(io(path))?;
+    if fnv1a(&bytes) != hash {
+        return Err(invalid(
+            path,
+            "contents differ from its sidecar (corrupt, or from another checkpoint)",
+        ));
+    }
+    candle_core::safetensors::load_buffer(&bytes, device)
+        .map_err(|e| invalid(path, format!("not safetensors: {e}")))
+}
+
+/// Loads the checkpoint at `path` into a trainer on `device` (weights, round
+/// count and, when saved, the optimizer state), refusing it whole on any
+/// mismatch. `seed` drives the augmentation.
+pub fn load_trainer(
+    path: &Path,
+    device: &Device,
+    params: AdamParams,
+    seed: u64,
+) -> Result<Trainer, CheckpointError> {
+    let meta = read_metadata(path)?;
+    let side = sidecar_path(path);
+    let config = SsdConfig::from_name(&meta.config)
+        .ok_or_else(|| invalid(&side, format!("unknown configuration {:?}", meta.config)))?;
+    let weights = read_tensors(path, &meta.weights_fnv1a, device)?;
+    let moments = match &meta.optimizer {
+        Some(opt) => Some((
+            opt.steps,
+            read_tensors(&optimizer_path(path), &opt.fnv1a, device)?,
+        )),
+        None => None,
+    };
+    let mut trainer = Trainer::new(config, device, params, seed).map_err(tensor_err(path))?;
+    trainer
+        .set_weights(&weights)
+        .map_err(|e| invalid(path, format!("does not fit {config}: {e}")))?;
+    if let Some((steps, moments)) = moments {
+        let opt = optimizer_path(path);
+        trainer
+            .adam_mut()
+            .restore(steps, &moments)
+            .map_err(|e| invalid(&opt, e.to_string()))?;
+    }
+    trainer.set_rounds(meta.rounds);
+    Ok(trainer)
+}
+
+/// Loads the checkpoint at `path` for inference on `device`.
+pub fn load_detector(path: &Path, device: &Device) -> Result<Detector, CheckpointError> {
+    let trainer = load_trainer(path, device, AdamParams::default(), 0)?;
+    trainer.snapshot().map_err(tensor_err(path))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::BBox;
+    use image::RgbImage;
+
+    fn trained(dev: &Device) -> Trainer {
+        let mut trainer = Trainer::new(SsdConfig::Light, dev, AdamParams::default(), 2).unwrap();
+        let frame = RgbImage::from_fn(300, 300, |x, y| {
+            image::Rgb([(x % 200) as u8, (y % 150) as u8, 40])
+        });
+        trainer.round(&frame, BBox::new(50.0, 60.0, 80.0, 50.0)).unwrap();
+        trainer
+    }
+
+    #[test]
+    fn round_trip_restores_weights_and_optimizer() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("model.safetensors");
+        let dev = Device::Cpu;
+        let trainer = trained(&dev);
+        let meta = save(&trainer, &path, "test", true).unwrap();
+        assert_eq!((meta.config.as_str(), meta.rounds), ("ssd-light", 1));
+        assert_eq!(read_metadata(&path).unwrap(), meta);
+        let loaded = load_trainer(&path, &dev, AdamParams::default(), 2).unwrap();
+        assert_eq!(loaded.rounds(), 1);
+        assert_eq!(loaded.adam().steps(), 1);
+        let (a, b) = (trainer.weights().unwrap(), loaded.weights().unwrap());
+        assert_eq!(a.len(), b.len());
+        for (name, t) in &a {
+            let diff = (t - &b[name])
+                .unwrap()
+                .abs()
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert_eq!(diff, 0.0, "{name}");
+        }
+        let moments = loaded.adam().moments();
+        let v = &moments["v.layers.0.conv.weight"];
+        assert!(v.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() > 0.0);
+        let names: Vec<_> = fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names.len(), 3, "no temporary file left: {names:?}");
+    }
+
+    #[test]
+    fn corrupt_or_mismatched_files_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("model.safetensors");
+        let dev = Device::Cpu;
+        let trainer = trained(&dev);
+        save(&trainer, &path, "test", false).unwrap();
+        let good = fs::read(&path).unwrap();
+
+        let mut bytes = good.clone();
+        let last = bytes.len() - 1;
+        bytes[last] ^= 0x55;
+        fs::write(&path, &bytes).unwrap();
+        let err = load_detector(&path, &dev).unwrap_err().to_string();
+        assert!(err.contains("differ from its sidecar"), "{err}");
+
+        fs::write(&path, &good[..good.len() / 2]).unwrap();
+        assert!(load_detector(&path, &dev).is_err());
+
+        // Weights of another configuration, with a consistent sidecar.
+        fs::write(&path, &good).unwrap();
+        let side = sidecar_path(&path);
+        let text = fs::read_to_string(&side).unwrap();
+        fs::write(&side, text.replace("ssd-light", "ssd300-vgg16")).unwrap();
+        let err = load_detector(&path, &dev).unwrap_err().to_string();
+        assert!(err.contains("does not fit ssd300-vgg16"), "{err}");
+
+        fs::write(&side, "{\"format\": 1}").unwrap();
+        assert!(load_detector(&path, &dev)
+            .unwrap_err()
+            .to_string()
+            .contains("not a checkpoint sidecar"));
+        fs::remove_file(&side).unwrap();
+        assert!(matches!(
+            load_detector(&path, &dev),
+            Err(CheckpointError::Io { .. })
+        ));
+    }
+}

@@ -1,0 +1,10 @@
+//! Training the detector: augmentation, the online batch and round, the
+//! optimizer, checkpoints.
+
+pub mod adam;
+pub mod augment;
+pub mod checkpoint;
+pub mod online;
+
+pub use adam::{Adam, AdamParams};
+pub use online::{Published, Trainer};

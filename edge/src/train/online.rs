@@ -1,0 +1,278 @@
+//! Training steps and the paper's online round, and the hand-over of new
+//! weights to inference.
+//!
+//! The [`Trainer`] owns the variables and the optimizer state. After a round
+//! it can [`Trainer::snapshot`] an immutable [`Detector`] that a
+//! [`Published`] slot hands to the video path: inference never waits for a
+//! round, it keeps using the previous snapshot until the new one is swapped in.
+
+use super::adam::{Adam, AdamParams};
+use super::augment::{self, Sample};
+use crate::detect::detector::input_tensor;
+use crate::detect::encoding::{match_priors, MATCH_IOU};
+use crate::detect::loss::multibox_loss;
+use crate::detect::priors::Prior;
+use crate::detect::{Detector, Ssd, SsdConfig};
+use crate::geometry::BBox;
+use candle_core::{DType, Device, Result, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use image::RgbImage;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::collections::HashMap;
+use std::sync::{Arc, RwLock};
+
+/// The factor of Equation (7) the online batch shrinks its second frame by:
+/// `min(1, 1 / S)` with `S = 10 max(h_b, w_b) / w_i`, so that the object
+/// becomes at most a tenth of the frame width.
+pub fn dynamic_shrink(frame_width: u32, bbox: &BBox) -> f64 {
+    let s = 10.0 * bbox.w.max(bbox.h) / frame_width as f64;
+    (1.0 / s).min(1.0)
+}
+
+/// The online batch of Section III-A: the raw frame, the frame shrunk by
+/// [`dynamic_shrink`] onto a mean-coloured canvas at a random spot, and one
+/// augmented ([`augment::online`]) duplicate of each.
+pub fn online_batch(frame: &RgbImage, bbox: BBox, rng: &mut impl rand::Rng) -> [Sample; 4] {
+    let raw = Sample {
+        image: frame.clone(),
+        boxes: vec![bbox],
+    };
+    let shrunk = augment::shrink_onto_canvas(&raw, dynamic_shrink(frame.width(), &bbox), rng);
+    let (raw_aug, shrunk_aug) = (augment::online(&raw, rng), augment::online(&shrunk, rng));
+    [raw, shrunk, raw_aug, shrunk_aug]
+}
+
+/// An SSD under training: its variables, network, default boxes, optimizer.
+pub struct Trainer {
+    config: SsdConfig,
+    device: Device,
+    varmap: VarMap,
+    ssd: Ssd,
+    priors: Vec<Prior>,
+    adam: Adam,
+    rounds: u64,
+    rng: ChaCha8Rng,
+}
+
+impl Trainer {
+    /// A freshly initialised `config` network on `device`; `seed` drives the
+    /// augmentation.
+    pub fn new(config: SsdConfig, device: &Device, params: AdamParams, seed: u64) -> Result<Self> {
+        let varmap = VarMap::new();
+        let ssd = Ssd::new(VarBuilder::from_varmap(&varmap, DType::F32, device), config)?;
+        let adam = Adam::new(&varmap, params)?;
+        Ok(Self {
+            config,
+            device: device.clone(),
+            priors: config.priors().generate(),
+            varmap,
+            ssd,
+            adam,
+            rounds: 0,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        })
+    }
+
+    /// The network's configuration.
+    pub fn config(&self) -> SsdConfig {
+        self.config
+    }
+
+    /// The device it trains on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Online rounds trained so far (including those of a loaded checkpoint).
+    pub fn rounds(&self) -> u64 {
+        self.rounds
+    }
+
+    /// The optimizer.
+    pub fn adam(&self) -> &Adam {
+        &self.adam
+    }
+
+    /// The optimizer, for restoring its state.
+    pub fn adam_mut(&mut self) -> &mut Adam {
+        &mut self.adam
+    }
+
+    /// Sets the round counter (when resuming from a checkpoint).
+    pub fn set_rounds(&mut self, rounds: u64) {
+        self.rounds = rounds;
+    }
+
+    /// Names and shapes of every variable (BatchNorm's running statistics
+    /// included), sorted by name.
+    pub fn shapes(&self) -> Vec<(String, Vec<usize>)> {
+        let data = self.varmap.data().lock().expect("VarMap lock poisoned");
+        let mut shapes: Vec<_> = data.iter().map(|(n, v)| (n.clone(), v.dims().to_vec())).collect();
+        shapes.sort();
+        shapes
+    }
+
+    /// A copy of every variable, detached from training.
+    pub fn weights(&self) -> Result<HashMap<String, Tensor>> {
+        let data = self.varmap.data().lock().expect("VarMap lock poisoned");
+        data.iter()
+            .map(|(n, v)| Ok((n.clone(), v.as_tensor().copy()?.detach())))
+            .collect()
+    }
+
+    /// Replaces every variable with `weights`, which must hold exactly the
+    /// trainer's names and shapes ([`Trainer::shapes`]); on a mismatch nothing
+    /// is changed.
+    pub fn set_weights(&mut self, weights: &HashMap<String, Tensor>) -> Result<()> {
+        let data = self.varmap.data().lock().expect("VarMap lock poisoned");
+        if weights.len() != data.len() {
+            candle_core::bail!(
+                "{} tensors for the {} variables of {}",
+                weights.len(),
+                data.len(),
+                self.config
+            );
+        }
+        for (name, var) in data.iter() {
+            match weights.get(name) {
+                Some(t) if t.dims() == var.dims() => {}
+                Some(t) => candle_core::bail!(
+                    "{name}: shape {:?}, {} expects {:?}",
+                    t.dims(),
+                    self.config,
+                    var.dims()
+                ),
+                None => candle_core::bail!("no tensor {name} for {}", self.config),
+            }
+        }
+        for (name, var) in data.iter() {
+            var.set(&weights[name].to_device(&self.device)?.to_dtype(var.dtype())?)?;
+        }
+        Ok(())
+    }
+
+    /// One optimizer step on `batch` (boxes in each image's pixels), with
+    /// BatchNorm on batch statistics; returns the MultiBox loss before it.
+    pub fn step(&mut self, batch: &[Sample]) -> Result<f32> {
+        let images: Vec<&RgbImage> = batch.iter().map(|s| &s.image).collect();
+        let x = input_tensor(&images, self.config.input_size(), &self.device)?;
+        let targets: Vec<_> = batch
+            .iter()
+            .map(|s| {
+                let (w, h) = (s.image.width() as f64, s.image.height() as f64);
+                let boxes: Vec<BBox> = s
+                    .boxes
+                    .iter()
+                    .map(|b| BBox::new(b.x / w, b.y / h, b.w / w, b.h / h))
+                    .collect();
+                match_priors(&self.priors, &boxes, MATCH_IOU)
+            })
+            .collect();
+        let (loc, conf) = self.ssd.forward_t(&x, true)?;
+        let loss = multibox_loss(&loc, &conf, &targets)?;
+        self.adam.backward_step(&loss)?;
+        loss.to_scalar::<f32>()
+    }
+
+    /// One online round: a step on [`online_batch`] of `frame` and its box.
+    pub fn round(&mut self, frame: &RgbImage, bbox: BBox) -> Result<f32> {
+        let batch = online_batch(frame, bbox, &mut self.rng);
+        let loss = self.step(&batch)?;
+        self.rounds += 1;
+        Ok(loss)
+    }
+
+    /// An inference copy of the current weights, unaffected by later steps.
+    pub fn snapshot(&self) -> Result<Detector> {
+        Detector::from_tensors(self.config, self.weights()?, &self.device)
+    }
+}
+
+/// The detector the video path currently uses: it takes the latest
+/// snapshot for each frame and training swaps in a new one after a round.
+/// The lock is held only to clone or replace the pointer, never across a
+/// frame or a round.
+pub struct Published {
+    current: RwLock<Arc<Detector>>,
+}
+
+impl Published {
+    /// A slot holding `detector`.
+    pub fn new(detector: Detector) -> Self {
+        Self {
+            current: RwLock::new(Arc::new(detector)),
+        }
+    }
+
+    /// The latest published detector.
+    pub fn latest(&self) -> Arc<Detector> {
+        self.current.read().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+
+    /// Makes `detector` the one later frames use; frames in flight finish on
+    /// the one they took.
+    pub fn publish(&self, detector: Detector) {
+        *self.current.write().unwrap_or_else(|e| e.into_inner()) = Arc::new(detector);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dynamic_shrink_is_equation_7_shrinking_only() {
+        // A 144 px box in a 720 px frame: S = 2, scale 1/2.
+        assert_eq!(dynamic_shrink(720, &BBox::new(0.0, 0.0, 100.0, 144.0)), 0.5);
+        // A box already under a tenth of the width is left as it is.
+        assert_eq!(dynamic_shrink(720, &BBox::new(0.0, 0.0, 30.0, 20.0)), 1.0);
+    }
+
+    #[test]
+    fn online_batch_holds_raw_shrunk_and_duplicates() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let frame = RgbImage::from_pixel(120, 120, image::Rgb([10, 200, 30]));
+        let bbox = BBox::new(30.0, 40.0, 48.0, 24.0);
+        let batch = online_batch(&frame, bbox, &mut rng);
+        assert_eq!(
+            batch[0],
+            Sample {
+                image: frame.clone(),
+                boxes: vec![bbox]
+            }
+        );
+        // S = 10 * 48 / 120 = 4: the box shrinks to 12 x 6.
+        assert_eq!((batch[1].boxes[0].w, batch[1].boxes[0].h), (12.0, 6.0));
+        assert_eq!(batch[1].image.dimensions(), (120, 120));
+        for s in &batch[2..] {
+            assert_eq!(s.boxes.len(), 1);
+        }
+    }
+
+    #[test]
+    fn a_published_snapshot_is_not_changed_by_later_rounds() -> Result<()> {
+        let dev = Device::Cpu;
+        let mut trainer = Trainer::new(SsdConfig::Light, &dev, AdamParams::default(), 1)?;
+        let published = Published::new(trainer.snapshot()?);
+        let frame = RgbImage::from_fn(300, 300, |x, y| {
+            image::Rgb([(x % 256) as u8, (y % 256) as u8, 90])
+        });
+        let before = published.latest();
+        let scores_before = before.detect(&frame)?;
+        trainer.round(&frame, BBox::new(100.0, 120.0, 60.0, 40.0))?;
+        assert_eq!(trainer.rounds(), 1);
+        assert_eq!(
+            before.detect(&frame)?,
+            scores_before,
+            "the old snapshot is immutable"
+        );
+        published.publish(trainer.snapshot()?);
+        assert_ne!(
+            published.latest().detect(&frame)?,
+            scores_before,
+            "the new one has learned"
+        );
+        Ok(())
+    }
+}

@@ -1,5 +1,6 @@
-//! `clickbait-edge ap` agrees with the classic `voc_eval` (tests/voc_eval.py)
-//! to 1e-6 on random sequences without score ties.
+//! `clickbait-edge ap` end to end: it agrees with the classic `voc_eval`
+//! (tests/voc_eval.py) to 1e-6 on random sequences without score ties, and
+//! refuses a bad detections CSV naming the file and line.
 //!
 //! The Python interpreter is `$CLICKBAIT_PYTHON` (scripts/test points it to a
 //! venv with numpy), else `python3`; without numpy the test fails, it does
@@ -158,4 +159,30 @@ fn ap_matches_classic_voc_eval_on_random_cases() {
     );
     let spread = aps.iter().copied().fold(0.0, f64::max) - aps.iter().copied().fold(1.0, f64::min);
     assert!(spread > 0.3, "cases too alike: {aps:?}");
+}
+
+#[test]
+fn ap_refuses_a_bad_csv_naming_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let groundtruth = vec![Some(BBox::new(1.0, 2.0, 10.0, 10.0)), None];
+    write_case(dir.path(), &groundtruth, &[]);
+    let csv = dir.path().join("detections.csv");
+    std::fs::write(&csv, "frame,score,x,y,w,h\n1,0.9,1,2,10,10\n3,0.8,1,2,10,10\n").unwrap();
+    let output = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
+        .arg("ap")
+        .arg("--detections")
+        .arg(&csv)
+        .arg("--seq")
+        .arg(dir.path())
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    let expected = format!(
+        "{}:3: frame 3 is outside the sequence's frames 1..=2",
+        csv.display()
+    );
+    assert!(stderr.contains(&expected), "{stderr}");
+    assert!(output.stdout.is_empty());
 }

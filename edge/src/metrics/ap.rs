@@ -8,7 +8,7 @@
 //! `x1 - x0 + 1`. The `- 1` and the `+ 1` cancel, so for our boxes the
 //! overlap equals the continuous [`BBox::iou`] up to rounding; the
 //! conversion is kept so that the arithmetic is `voc_eval`'s, operation for
-//! operation, and agrees with it to the last bits.
+//! operation, and rounds as it does.
 //!
 //! Matching: detections are taken in descending score order; each is compared
 //! with the ground truth of its frame (at most one target per frame). It is a
@@ -91,8 +91,9 @@ pub fn voc07_ap(groundtruth: &[Option<BBox>], detections: &[Detection]) -> Avera
     }
 }
 
-/// IoU in VOC's inclusive-pixel convention (see the [module docs](self)),
-/// with `voc_eval`'s operations in `voc_eval`'s order.
+/// IoU of the detection `a` and the ground truth `b` in VOC's
+/// inclusive-pixel convention (see the [module docs](self)), with
+/// `voc_eval`'s operations in `voc_eval`'s order.
 pub fn voc_overlap(a: &BBox, b: &BBox) -> f64 {
     let corners = |r: &BBox| (r.x, r.y, r.x + r.w - 1.0, r.y + r.h - 1.0);
     let (ax0, ay0, ax1, ay1) = corners(a);

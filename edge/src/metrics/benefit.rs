@@ -30,7 +30,9 @@
 //! reached only at an evaluated round (with a grid of K, up to K - 1 rounds
 //! after the model may really have got there). The ITBs of interactions
 //! between two evaluations share that interval's change in proportion to the
-//! rounds they cover; a window ending at an evaluated round still telescopes.
+//! rounds they cover. The telescoping holds on interpolated values too; the
+//! sum is a difference of two measurements when `j` and `x - 1` are evaluated
+//! rounds.
 
 /// Why a run's rounds do not form a [`TrainingCurve`].
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]

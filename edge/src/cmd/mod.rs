@@ -1,6 +1,7 @@
 //! One module per subcommand: its clap arguments and its `run`.
 
 pub mod ap;
+pub mod detect;
 pub mod inspect;
 
 /// Prints `value` as the single JSON object a `--json` command writes to stdout.

@@ -81,8 +81,8 @@ pub enum SsdConfig {
     /// convolutions with BatchNorm, 16 to 256 channels, stride-2
     /// convolutions to the same six maps as SSD300 (38, 19, 10, 5, 3, 1) and
     /// SSD300's default boxes. Dense rather than depthwise because candle
-    /// runs grouped convolutions one group at a time; about 1.4 M
-    /// parameters and 0.6 G multiply-adds per image ([`Ssd::macs`]).
+    /// runs grouped convolutions one group at a time; 1.84 M
+    /// parameters and 0.44 G multiply-adds per image ([`Ssd::macs`]).
     Light,
 }
 
@@ -161,7 +161,7 @@ impl SsdConfig {
             }
             SsdConfig::Light => {
                 let c = |out, s| conv(out, 3, s, 1, true);
-                let mut l = vec![c(16, 2), c(32, 2), c(32, 1)]; // 300 -> 150 -> 75
+                let mut l = vec![c(16, 2), c(32, 2)]; // 300 -> 150 -> 75
                 l.extend([c(64, 2), c(64, 1), c(64, 1), SOURCE]); // 38
                 l.extend([c(128, 2), c(128, 1), c(128, 1), SOURCE]); // 19
                 l.extend([c(256, 2), c(256, 1), SOURCE]); // 10

@@ -1,0 +1,79 @@
+//! `clickbait-edge detect --seq DIR [--weights FILE] --out FILE.csv`: the
+//! detector on every frame of a sequence folder, as a detections CSV.
+
+use anyhow::Context;
+use clickbait_edge::detect;
+use clickbait_edge::metrics::detections::{write_detections, Detection};
+use clickbait_edge::sequence::Sequence;
+use clickbait_edge::train::checkpoint;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+
+/// The light detector's weights shipped with the repository.
+pub const DEFAULT_WEIGHTS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/ssd-light.safetensors");
+
+/// Arguments of `detect`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Sequence folder (img/ + groundtruth.txt).
+    #[arg(long)]
+    seq: PathBuf,
+    /// Checkpoint (`NAME.safetensors` with its `NAME.json` sidecar); the
+    /// shipped light weights by default.
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// Detections CSV to write (`frame,score,x,y,w,h`).
+    #[arg(long)]
+    out: PathBuf,
+    /// Device: cpu or cuda.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+}
+
+/// Detects objects in every frame and writes the boxes after NMS with score
+/// at least 0.01 ([`detect::detector::MIN_SCORE`]).
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let seq = Sequence::open(&args.seq)
+        .with_context(|| format!("reading sequence folder {}", args.seq.display()))?;
+    let device = detect::device(&args.device)?;
+    let weights = args.weights.unwrap_or_else(|| PathBuf::from(DEFAULT_WEIGHTS));
+    let detector = load(&weights, &device)?;
+    let bar = ProgressBar::new(seq.len() as u64).with_style(ProgressStyle::with_template(
+        "detect {bar:40} {pos}/{len} frames, {per_sec}, eta {eta}",
+    )?);
+    let mut detections = Vec::new();
+    for index in 0..seq.len() {
+        let frame = seq.frame(index)?;
+        let boxes = detector
+            .detect(&frame)
+            .with_context(|| format!("detecting in frame {}", index + 1))?;
+        detections.extend(boxes.into_iter().map(|b| Detection {
+            index,
+            score: b.score,
+            bbox: b.bbox,
+        }));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    write_detections(&args.out, &detections)?;
+    eprintln!(
+        "{} detections in {} frames -> {}",
+        detections.len(),
+        seq.len(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// Loads a checkpoint for inference, saying where weights come from when the
+/// default file is missing.
+fn load(weights: &Path, device: &candle_core::Device) -> anyhow::Result<detect::Detector> {
+    if !weights.exists() && weights == Path::new(DEFAULT_WEIGHTS) {
+        anyhow::bail!(
+            "no shipped weights at {} (made by `clickbait-edge pretrain detector`); pass --weights FILE",
+            weights.display()
+        );
+    }
+    checkpoint::load_detector(weights, device)
+        .with_context(|| format!("loading weights {}", weights.display()))
+}

@@ -135,6 +135,28 @@ impl Canvas {
         }
     }
 
+    /// Darkens what is under a precomputed shadow `silhouette`
+    /// (see [`Sprite::shadow_silhouette`]) placed at `at`.
+    pub fn darken(&mut self, cam: &Camera, silhouette: &Sprite, at: Placement, strength: f32) {
+        let Some((to_texel, footprint, bounds)) = self.sprite_mapping(cam, silhouette, at, [0.0, 0.0]) else {
+            return;
+        };
+        // Shadows have soft edges: read a blurrier level than the footprint asks.
+        let level = silhouette.texture.level_for(footprint.max(1.0) * 1.5 + silhouette.texels_per_metre * 0.15);
+        let w = self.width as usize;
+        for v in bounds.1..bounds.3 {
+            for u in bounds.0..bounds.2 {
+                let Some((tx, ty)) = apply(&to_texel, u as f64 + 0.5, v as f64 + 0.5) else { continue };
+                let alpha = silhouette.texture.alpha(level, tx as f32, ty as f32);
+                if alpha > 0.0 {
+                    let k = 1.0 - strength * alpha;
+                    let d = &mut self.rgb[v * w + u];
+                    *d = [d[0] * k, d[1] * k, d[2] * k];
+                }
+            }
+        }
+    }
+
     /// The screen-to-texel homography of a placed sprite, its footprint
     /// (texels per pixel) and the pixel rectangle `x0, y0, x1, y1` it covers
     /// (grown to include the sprite shifted by `extra` metres), or `None`

@@ -94,12 +94,16 @@ pub fn develop(canvas: &Canvas, cam: &Camera, e: &Exposure) -> RgbImage {
         let vignette = 1.0 - 0.28 * (dx * dx + dy * dy) * r2;
         let gain = e.gain * cloud * vignette;
         let (xi, yi) = (x as i32, y as i32);
-        let luma_noise = (lattice(e.noise_seed, xi, yi) + lattice(e.noise_seed ^ 0xa5a5, xi, yi) - 1.0) * sigma;
+        // One hash per pixel, split into four uniform bytes: two for the
+        // luminance noise (their sum is near-Gaussian), one per chroma channel.
+        let bits = (lattice(e.noise_seed, xi, yi) * 16_777_216.0) as u32 ^ (lattice(e.noise_seed ^ 0xa5a5, yi, xi) * 256.0) as u32 * 0x0100_0000;
+        let byte = |k: u32| ((bits >> (8 * k)) & 0xff) as f32 * (1.0 / 255.0);
+        let luma_noise = (byte(0) + byte(1) - 1.0) * sigma;
         let p = canvas.rgb[i];
         let channel = |c: usize| {
             let lit = p[c] * gain * e.tint[c];
             let hazy = lit + (haze_colour[c] * e.gain - lit) * haze;
-            let chroma = (lattice(e.noise_seed ^ (c as u32 + 1) * 0x3779, xi, yi) - 0.5) * sigma * 0.8;
+            let chroma = (byte(2 + c as u32 % 2) - 0.5) * sigma * 0.8;
             ((hazy + luma_noise + chroma) * 255.0 + 0.5).clamp(0.0, 255.0) as u8
         };
         px.0 = [channel(0), channel(1), channel(2)];

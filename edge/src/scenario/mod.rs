@@ -190,6 +190,7 @@ impl Scenario {
         let mut world = World::generate(style, world_seed);
         let plan_seed = noise::mix(&[spec.seed, spec.phase as u64]);
         let plan = Plan::build(spec.name, &recipe, plan_seed, spec.frames, &mut world);
+        world.cast_shadows();
         Ok(Self { spec, recipe, world, plan })
     }
 
@@ -237,7 +238,9 @@ impl Scenario {
             let actors: Vec<_> = if above { Vec::new() } else { self.plan.others.iter().chain([&self.plan.target]).collect() };
             let at = |p: [f64; 2], heading: f64| Placement { position: p, heading };
             for p in &props {
-                canvas.shadow(&cam, &world.sprites[p.sprite], at(p.position, p.heading), style.sun, reach, 0.5);
+                if let Some(shadow) = p.shadow {
+                    canvas.darken(&cam, &world.sprites[shadow], at(p.position, p.heading), 0.5);
+                }
             }
             for a in &actors {
                 let pose = a.poses[index];

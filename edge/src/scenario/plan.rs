@@ -119,8 +119,8 @@ impl Plan {
                 let prev = &cameras[t.saturating_sub(1)];
                 let cam = Camera::new(&cameras[t], REFERENCE_WIDTH as u32, REFERENCE_WIDTH as u32);
                 let (u, v) = cam.project(prev.look_at[0], prev.look_at[1]).unwrap_or((360.0, 360.0));
-                // Half the frame interval is exposed.
-                [0.5 * (REFERENCE_WIDTH / 2.0 - u), 0.5 * (REFERENCE_WIDTH / 2.0 - v)]
+                // A quarter of the frame interval is exposed.
+                [0.25 * (REFERENCE_WIDTH / 2.0 - u), 0.25 * (REFERENCE_WIDTH / 2.0 - v)]
             })
             .collect();
         let drift = noise_seed(&[seed, 0xe4]);
@@ -430,7 +430,7 @@ fn place_route_occluders(name: ScenarioName, recipe: &Recipe, target: &Actor, wo
                 (world.add_sprite(awning_sprite(r, size)), pose.heading + r.random_range(-0.3..0.3))
             }
         };
-        world.props.push(Prop { sprite, position: pose.position, heading, above: true });
+        world.props.push(Prop { sprite, position: pose.position, heading, above: true, shadow: None });
     }
     let green = [0.16, 0.26, 0.1];
     for k in 0..recipe.route_trees {
@@ -441,7 +441,7 @@ fn place_route_occluders(name: ScenarioName, recipe: &Recipe, target: &Actor, wo
         let (s, c) = pose.heading.sin_cos();
         let position = [pose.position[0] - s * side, pose.position[1] + c * side];
         let sprite = world.add_sprite(canopy_sprite(noise_seed(&[k as u64, 0x77ee]), radius as f32, sun, green));
-        world.props.push(Prop { sprite, position, heading: 0.0, above: true });
+        world.props.push(Prop { sprite, position, heading: 0.0, above: true, shadow: None });
     }
 }
 
@@ -462,7 +462,7 @@ fn plan_camera(name: ScenarioName, recipe: &Recipe, target: &Actor, frames: usiz
     let span = frames / recipe.look_aways.max(1);
     if span >= 60 {
         for k in 0..recipe.look_aways {
-            let length = r.random_range(30..70).min(span / 2);
+            let length = r.random_range(50..90).min(span / 2);
             let frame = k * span + r.random_range(10..span - length);
             events.push(Event { kind: EventKind::LookAway, frame, frames: length });
         }
@@ -493,7 +493,7 @@ fn plan_camera(name: ScenarioName, recipe: &Recipe, target: &Actor, frames: usiz
                 EventKind::Turn if t == e.frame => yaw_rate += r.random_range(0.035..0.06) * if r.random_bool(0.5) { 1.0 } else { -1.0 },
                 EventKind::LookAway => {
                     // Ramp out, hold, ramp back, each ramp a quarter of the event at most.
-                    let edge = (e.frames as f64 / 4.0).min(15.0);
+                    let edge = (e.frames as f64 / 4.0).min(25.0);
                     let ramp = (local / edge).min((e.frames as f64 - local) / edge).clamp(0.0, 1.0);
                     let ramp = ramp * ramp * (3.0 - 2.0 * ramp);
                     let d = 1.1 * REFERENCE_WIDTH * metres_per_px * ramp;

@@ -54,8 +54,8 @@ impl Recipe {
         let noon = [0.55f32, -0.83];
         let evening = [-0.8f32, -0.6];
         let town = WorldStyle {
-            size: 560.0,
-            texels_per_metre: 6.0,
+            size: 480.0,
+            texels_per_metre: 5.5,
             block: (55.0, 110.0),
             road_width: 8.0,
             sidewalk: 2.0,

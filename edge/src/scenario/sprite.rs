@@ -23,6 +23,40 @@ pub struct Sprite {
     pub height: f32,
 }
 
+impl Sprite {
+    /// The silhouette of this sprite's shadow when it stands at `heading`
+    /// under a sun towards `sun` (unit ground vector) casting `reach` metres
+    /// per metre of height: its outline swept away from the sun, as a black
+    /// sprite centred where this one is. Static things get theirs once,
+    /// so drawing their shadow costs one sample per pixel.
+    pub fn shadow_silhouette(&self, heading: f64, sun: [f32; 2], reach: f32) -> Sprite {
+        let length = self.height * reach;
+        let (cx, cy) = (-sun[0] * length, -sun[1] * length);
+        let (s, c) = (heading.sin() as f32, heading.cos() as f32);
+        let cast = [c * cx + s * cy, -s * cx + c * cy];
+        let tpm = self.texels_per_metre;
+        let extent = [self.extent[0] + 2.0 * cast[0].abs(), self.extent[1] + 2.0 * cast[1].abs()];
+        let mut p = Painter::new(extent, tpm);
+        let taps = ((cast[0].hypot(cast[1]) * tpm).ceil() as usize + 1).max(2);
+        let (w, h) = (p.width, p.height);
+        for j in 0..h {
+            for i in 0..w {
+                let u = (i as f32 + 0.5) / tpm - extent[0] / 2.0;
+                let v = (j as f32 + 0.5) / tpm - extent[1] / 2.0;
+                let alpha = (0..taps)
+                    .map(|k| {
+                        let t = k as f32 / (taps - 1) as f32;
+                        let (su, sv) = (u - t * cast[0], v - t * cast[1]);
+                        self.texture.alpha(0, (su + self.extent[0] / 2.0) * tpm, (sv + self.extent[1] / 2.0) * tpm)
+                    })
+                    .fold(0.0f32, f32::max);
+                p.rgba[j * w + i] = [0.0, 0.0, 0.0, alpha];
+            }
+        }
+        p.finish(0.0)
+    }
+}
+
 /// Paints a sprite from signed-distance shapes, back to front.
 pub struct Painter {
     width: usize,

@@ -71,12 +71,17 @@ impl Texture {
     #[inline]
     pub fn sample(&self, x: f32, y: f32, lod: f32) -> [f32; 4] {
         let l0 = lod as usize;
-        let t = lod - l0 as f32;
-        let a = self.bilinear(l0, x, y);
-        if t < 0.01 || l0 + 1 >= self.levels.len() {
-            return a;
+        // Blend two levels only around the midpoint between them: half the
+        // cost of full trilinear filtering, and still no popping while zooming.
+        let t = ((lod - l0 as f32 - 0.5) * 2.5 + 0.5).clamp(0.0, 1.0);
+        if t <= 0.0 || l0 + 1 >= self.levels.len() {
+            return self.bilinear(l0, x, y);
         }
         let b = self.bilinear(l0 + 1, x, y);
+        if t >= 1.0 {
+            return b;
+        }
+        let a = self.bilinear(l0, x, y);
         std::array::from_fn(|i| a[i] + (b[i] - a[i]) * t)
     }
 

@@ -88,6 +88,9 @@ pub struct Prop {
     pub heading: f64,
     /// Drawn above moving things (canopies, bridges) rather than below.
     pub above: bool,
+    /// Index into [`World::sprites`] of its shadow's silhouette, once
+    /// [`World::cast_shadows`] has run.
+    pub shadow: Option<usize>,
 }
 
 /// A generated world.
@@ -198,6 +201,30 @@ impl World {
         self.sprites.len() - 1
     }
 
+    /// Gives every prop its shadow silhouette (shared between props with the
+    /// same sprite and heading). Run after the last prop is added.
+    pub fn cast_shadows(&mut self) {
+        let mut made: std::collections::HashMap<(usize, i64), usize> = std::collections::HashMap::new();
+        let (sun, reach) = (self.style.sun, self.style.shadow);
+        for k in 0..self.props.len() {
+            let p = &self.props[k];
+            if p.shadow.is_some() {
+                continue;
+            }
+            let key = (p.sprite, (p.heading * 1e4).round() as i64);
+            let index = match made.get(&key) {
+                Some(&i) => i,
+                None => {
+                    let silhouette = self.sprites[p.sprite].shadow_silhouette(p.heading, sun, reach);
+                    let i = self.add_sprite(silhouette);
+                    made.insert(key, i);
+                    i
+                }
+            };
+            self.props[k].shadow = Some(index);
+        }
+    }
+
     /// Street trees along the pavements and parked vehicles in car parks.
     fn plant_props(&mut self, seed: u64) {
         let mut r = rng(&[seed, 0x9409]);
@@ -219,7 +246,7 @@ impl World {
                         let side = if r.random_bool(0.5) { offset } else { -offset };
                         let position = if vertical { [line + side, along] } else { [along, line + side] };
                         let sprite = canopies[r.random_range(0..canopies.len())];
-                        self.props.push(Prop { sprite, position, heading: 0.0, above: true });
+                        self.props.push(Prop { sprite, position, heading: 0.0, above: true, shadow: None });
                     }
                     along += r.random_range(8.0..13.0);
                 }
@@ -231,6 +258,7 @@ impl World {
         for j in 0..=self.roads_y.len() {
             for i in 0..=self.roads_x.len() {
                 let (x0, x1, y0, y1) = self.layout.block_bounds(i, j);
+                let (x0, x1, y0, y1) = (x0.max(0.0), x1.min(style.size), y0.max(0.0), y1.min(style.size));
                 if self.layout.uses[j * (self.roads_x.len() + 1) + i] != LandUse::Parking {
                     continue;
                 }
@@ -242,7 +270,7 @@ impl World {
                             let heading = if r.random_bool(0.5) { 1.0 } else { -1.0 } * std::f64::consts::FRAC_PI_2;
                             let sprite = looks[r.random_range(0..looks.len())];
                             let position = [x + bay / 2.0, y + 2.5 + r.random_range(-0.2..0.2)];
-                            self.props.push(Prop { sprite, position, heading, above: false });
+                            self.props.push(Prop { sprite, position, heading, above: false, shadow: None });
                         }
                         x += bay;
                     }
@@ -307,6 +335,9 @@ impl Layout {
             return base;
         }
         let block = self.block_index(x, y);
+        if !matches!(self.uses[block.1 * (self.roads_x.len() + 1) + block.0], LandUse::Residential | LandUse::Park | LandUse::Forest) {
+            return base;
+        }
         // Shadowed when something tall stands between the point and the sun.
         let reach = s.shadow as f64;
         let mut dark = 1.0f32;
@@ -353,7 +384,7 @@ impl Layout {
         let (i, j) = self.block_index(x, y);
         let block = (j * (self.roads_x.len() + 1) + i) as u32;
         let bseed = self.seed ^ block.wrapping_mul(0x9e37_79b9);
-        let variation = 0.82 + 0.3 * fbm(self.seed ^ 11, fx / 14.0, fy / 14.0, 4);
+        let variation = 0.82 + 0.3 * fbm(self.seed ^ 11, fx / 14.0, fy / 14.0, 3);
         let fine = 0.92 + 0.16 * value(self.seed ^ 12, fx * 3.0, fy * 3.0);
         let grass = shade(s.grass, variation * fine);
         match self.uses[block as usize] {

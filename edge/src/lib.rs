@@ -12,5 +12,6 @@
 pub mod detect;
 pub mod geometry;
 pub mod metrics;
+pub mod scenario;
 pub mod sequence;
 pub mod train;

@@ -3,7 +3,7 @@
 //! positive), the sum divided by the number of matched priors.
 
 use super::encoding::Targets;
-use candle_core::{DType, Result, Tensor, D};
+use candle_core::{Result, Tensor, D};
 
 /// Hard negatives kept per positive prior.
 pub const NEGATIVES_PER_POSITIVE: usize = 3;
@@ -59,7 +59,7 @@ pub fn multibox_loss(loc: &Tensor, conf: &Tensor, targets: &[Targets]) -> Result
 fn smooth_l1(d: &Tensor) -> Result<Tensor> {
     let a = d.abs()?;
     let m = a.minimum(1.0)?;
-    ((m.sqr()? * 0.5)? + (a - m)?)?.to_dtype(DType::F32)
+    (m.sqr()? * 0.5)? + (a - m)?
 }
 
 #[cfg(test)]
@@ -68,7 +68,7 @@ mod tests {
     use crate::detect::encoding::{match_priors, MATCH_IOU};
     use crate::detect::priors::{PriorConfig, PriorLayer};
     use crate::geometry::BBox;
-    use candle_core::{Device, Module};
+    use candle_core::{DType, Device, Module};
     use candle_nn::{AdamW, Conv2dConfig, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 
     #[test]

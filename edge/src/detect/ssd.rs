@@ -191,12 +191,8 @@ struct Conv {
 impl Conv {
     fn new(vb: VarBuilder, cin: usize, cout: usize, geometry: ConvGeometry, bias: bool) -> Result<Self> {
         let k = geometry.kernel;
-        // Kaiming-uniform for ReLU, as candle_nn::conv2d.
-        let bound = (6.0 / (cin * k * k) as f64).sqrt() / 2f64.sqrt();
-        let init = candle_nn::Init::Uniform {
-            lo: -bound,
-            up: bound,
-        };
+        // Weights as candle_nn::conv2d draws them; biases start at zero.
+        let init = candle_nn::init::DEFAULT_KAIMING_NORMAL;
         let weight = vb.get_with_hints((cout, cin, k, k), "weight", init)?;
         let bias = bias
             .then(|| vb.get_with_hints(cout, "bias", candle_nn::Init::Const(0.0)))

@@ -252,6 +252,10 @@ mod tests {
 
     #[test]
     fn a_published_snapshot_is_not_changed_by_later_rounds() -> Result<()> {
+        // The video path and the trainer run on different threads.
+        fn shareable<T: Send + Sync>() {}
+        shareable::<Published>();
+
         let dev = Device::Cpu;
         let mut trainer = Trainer::new(SsdConfig::Light, &dev, AdamParams::default(), 1)?;
         let published = Published::new(trainer.snapshot()?);

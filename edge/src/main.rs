@@ -22,6 +22,8 @@ enum Command {
     Detect(cmd::detect::Args),
     /// Inspect a sequence folder: frames, size, target frames.
     Inspect(cmd::inspect::Args),
+    /// Pretrain a network on rendered data (`pretrain detector`).
+    Pretrain(cmd::pretrain::Args),
     /// Render a built-in scenario (or all four) into sequence folders.
     Scenario(cmd::scenario::Args),
 }
@@ -31,6 +33,7 @@ fn main() -> anyhow::Result<()> {
         Command::Ap(args) => cmd::ap::run(args),
         Command::Detect(args) => cmd::detect::run(args),
         Command::Inspect(args) => cmd::inspect::run(args),
+        Command::Pretrain(args) => cmd::pretrain::run(args),
         Command::Scenario(args) => cmd::scenario::run(args),
     }
 }

@@ -3,6 +3,7 @@
 pub mod ap;
 pub mod detect;
 pub mod inspect;
+pub mod pretrain;
 pub mod scenario;
 
 /// Prints `value` as the single JSON object a `--json` command writes to stdout.

@@ -1,10 +1,11 @@
 //! Training the detector: augmentation, the online batch and round, the
-//! optimizer, checkpoints.
+//! optimizer, checkpoints, pretraining data.
 
 pub mod adam;
 pub mod augment;
 pub mod checkpoint;
 pub mod online;
+pub mod pretrain;
 
 pub use adam::{Adam, AdamParams};
 pub use online::{Published, Trainer};

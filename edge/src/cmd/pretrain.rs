@@ -1,0 +1,129 @@
+//! `clickbait-edge pretrain detector ...`. `pretrain detector --out
+//! FILE.safetensors [--steps N] [--resume]` pretrains the detector on the
+//! renderer's objectness scenes, with a progress bar and periodic
+//! checkpoints (optimizer state included, so that `--resume` continues where
+//! a run stopped).
+
+use anyhow::Context;
+use clickbait_edge::detect::{self, SsdConfig};
+use clickbait_edge::train::pretrain::PretrainData;
+use clickbait_edge::train::{checkpoint, AdamParams, Trainer};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+
+/// Arguments of `pretrain`.
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    what: What,
+}
+
+/// What to pretrain.
+#[derive(clap::Subcommand)]
+enum What {
+    /// The SSD detector, class-agnostic, on rendered scenes.
+    Detector(DetectorArgs),
+}
+
+/// Arguments of `pretrain detector`.
+#[derive(clap::Args)]
+struct DetectorArgs {
+    /// Checkpoint to write (`NAME.safetensors`, with `NAME.json` and
+    /// `NAME.adam.safetensors`).
+    #[arg(long)]
+    out: PathBuf,
+    /// Detector configuration: ssd-light or ssd300-vgg16.
+    #[arg(long, default_value = "ssd-light")]
+    model: String,
+    /// Total optimizer steps (a resumed run counts the steps already done).
+    #[arg(long, default_value_t = 20_000)]
+    steps: u64,
+    /// Images per step.
+    #[arg(long, default_value_t = 8)]
+    batch: usize,
+    /// Adam's learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f64,
+    /// Side of the rendered scenes, in pixels.
+    #[arg(long, default_value_t = 300)]
+    scene_size: u32,
+    /// Seed of the scenes and the augmentation.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Write a checkpoint every this many steps (and at the end).
+    #[arg(long, default_value_t = 250)]
+    checkpoint_every: u64,
+    /// Continue from `--out` (weights, optimizer state, step count).
+    #[arg(long)]
+    resume: bool,
+    /// Device: cpu or cuda.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+}
+
+/// Runs the chosen pretraining.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.what {
+        What::Detector(args) => detector(args),
+    }
+}
+
+fn detector(args: DetectorArgs) -> anyhow::Result<()> {
+    let config = SsdConfig::from_name(&args.model)
+        .ok_or_else(|| anyhow::anyhow!("unknown model {:?} (ssd-light or ssd300-vgg16)", args.model))?;
+    let device = detect::device(&args.device)?;
+    let params = AdamParams {
+        lr: args.lr,
+        ..AdamParams::default()
+    };
+    let mut trainer = if args.resume {
+        let trainer = checkpoint::load_trainer(&args.out, &device, params, args.seed)
+            .with_context(|| format!("resuming from {}", args.out.display()))?;
+        anyhow::ensure!(
+            trainer.config() == config,
+            "{} holds {}, not {config}",
+            args.out.display(),
+            trainer.config()
+        );
+        trainer
+    } else {
+        Trainer::new(config, &device, params, args.seed)?
+    };
+    let data = PretrainData {
+        seed: args.seed,
+        batch: args.batch,
+        scene_size: args.scene_size,
+    };
+    let source = format!(
+        "clickbait-edge pretrain detector --model {config} --steps {} --batch {} --lr {} --scene-size {} --seed {}",
+        args.steps, args.batch, args.lr, args.scene_size, args.seed
+    );
+    let start = trainer.adam().steps();
+    let bar = ProgressBar::new(args.steps)
+        .with_position(start)
+        .with_style(ProgressStyle::with_template(
+            "pretrain {bar:40} {pos}/{len} steps, loss {msg}, {per_sec}, eta {eta}",
+        )?);
+    // Loss averaged over recent steps: single batches are noisy.
+    let mut smoothed = None;
+    for step in start..args.steps {
+        let loss = trainer
+            .step(&data.batch(step))
+            .with_context(|| format!("step {}", step + 1))?;
+        let s = smoothed.map_or(loss, |s: f32| 0.98 * s + 0.02 * loss);
+        smoothed = Some(s);
+        bar.set_message(format!("{s:.3}"));
+        bar.inc(1);
+        if (step + 1) % args.checkpoint_every == 0 || step + 1 == args.steps {
+            checkpoint::save(&trainer, &args.out, &source, true)
+                .with_context(|| format!("writing checkpoint {}", args.out.display()))?;
+        }
+    }
+    bar.finish();
+    eprintln!(
+        "{} steps of {config} -> {}",
+        trainer.adam().steps(),
+        args.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,70 @@
+//! Pretraining data: the renderer's objectness scenes (every object kind as
+//! the one object class), augmented as Section III-A's pretraining.
+//!
+//! Batches are a pure function of the seed and the step number, so a run
+//! resumed from a checkpoint sees exactly the data an uninterrupted run would.
+
+use super::augment::{self, Sample};
+use crate::scenario::objects::render_object_scene;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+/// What a pretraining run draws its batches from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PretrainData {
+    /// Seed of the scenes and of the augmentation.
+    pub seed: u64,
+    /// Images per step.
+    pub batch: usize,
+    /// Side of the rendered (square) scenes, in pixels.
+    pub scene_size: u32,
+}
+
+impl PretrainData {
+    /// Scene `index`, unaugmented, with its object boxes.
+    pub fn scene(&self, index: u64) -> Sample {
+        let scene = render_object_scene(self.seed, index, self.scene_size, self.scene_size);
+        Sample {
+            image: scene.image,
+            boxes: scene.objects.iter().map(|o| o.bbox).collect(),
+        }
+    }
+
+    /// The augmented batch of optimizer step `step` (0-based): scenes
+    /// `step * batch ..`, rendered in parallel.
+    pub fn batch(&self, step: u64) -> Vec<Sample> {
+        (0..self.batch as u64)
+            .into_par_iter()
+            .map(|i| {
+                let index = step * self.batch as u64 + i;
+                let mut rng =
+                    ChaCha8Rng::seed_from_u64(self.seed ^ index.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+                augment::pretraining(&self.scene(index), &mut rng)
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn batches_are_reproducible_and_hold_boxes() {
+        let data = PretrainData {
+            seed: 3,
+            batch: 2,
+            scene_size: 64,
+        };
+        let (a, b) = (data.batch(5), data.batch(5));
+        assert_eq!(a, b);
+        assert_ne!(a, data.batch(6));
+        for s in &a {
+            let (w, h) = s.image.dimensions();
+            for bx in &s.boxes {
+                assert!(bx.is_valid() && bx.right() <= w as f64 + 1e-9 && bx.bottom() <= h as f64 + 1e-9);
+            }
+        }
+    }
+}

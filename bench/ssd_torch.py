@@ -1,0 +1,190 @@
+#!/usr/bin/env python3
+"""The light SSD (`ssd-light`) in PyTorch, timed like `clickbait-edge bench`.
+
+    python3 bench/ssd_torch.py [--threads 2] [--iters 10] [--json]
+
+Builds the same network as `SsdConfig::Light` in edge/src/detect/ssd.rs (same
+layers, channels, heads and 8732 default boxes; its parameter count and
+multiply-adds are printed to check against the bench's `params` and
+`gmacs_per_image`) and times, on the CPU with `--threads` threads:
+
+- `infer_ms`: one 300x300 image, eval mode, forward + softmax;
+- `train_step_ms`: a batch of 4 in training mode (BatchNorm on batch
+  statistics), MultiBox loss (smooth L1 + cross-entropy with 3:1 hard
+  negative mining) on fixed random targets, backward, one Adam step
+  (lr 5e-4, betas 0.9 / 0.999, eps 1e-8). Unlike the Rust bench's round this
+  excludes building and augmenting the batch and matching the priors.
+
+Medians over `--iters` runs after two warm-ups. On first use it creates
+bench/.venv and installs torch there by package name, then re-runs itself
+inside it.
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+VENV = ROOT / "bench" / ".venv"
+
+
+def ensure_venv():
+    """Re-executes this script inside bench/.venv, creating it if needed."""
+    python = VENV / "bin" / "python"
+    if Path(sys.prefix).resolve() == VENV.resolve():
+        return
+    if not python.exists():
+        subprocess.run([sys.executable, "-m", "venv", str(VENV)], check=True)
+    probe = subprocess.run([str(python), "-c", "import torch"], capture_output=True)
+    if probe.returncode != 0:
+        subprocess.run([str(python), "-m", "pip", "install", "-q", "torch"], check=True)
+    os.execv(str(python), [str(python), *sys.argv])
+
+
+# The backbone of SsdConfig::Light: ("conv", out, kernel, stride, padding) with
+# BatchNorm and ReLU, or "source" (the activation feeds a pair of heads).
+LIGHT = [
+    ("conv", 16, 3, 2, 1), ("conv", 32, 3, 2, 1),  # 300 -> 150 -> 75
+    ("conv", 64, 3, 2, 1), ("conv", 64, 3, 1, 1), ("conv", 64, 3, 1, 1), "source",  # 38
+    ("conv", 128, 3, 2, 1), ("conv", 128, 3, 1, 1), ("conv", 128, 3, 1, 1), "source",  # 19
+    ("conv", 256, 3, 2, 1), ("conv", 256, 3, 1, 1), "source",  # 10
+    ("conv", 64, 1, 1, 0), ("conv", 128, 3, 2, 1), "source",  # 5
+    ("conv", 64, 1, 1, 0), ("conv", 128, 3, 1, 0), "source",  # 3
+    ("conv", 64, 1, 1, 0), ("conv", 128, 3, 1, 0), "source",  # 1
+]
+# Default boxes per cell of each source (SSD300's: ratios {2} or {2, 3}).
+BOXES = [4, 6, 6, 6, 4, 4]
+CLASSES = 2
+
+
+def build(torch):
+    nn = torch.nn
+
+    class LightSsd(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.layers = nn.ModuleList()
+            self.loc, self.conf = nn.ModuleList(), nn.ModuleList()
+            channels = 3
+            for layer in LIGHT:
+                if layer == "source":
+                    boxes = BOXES[len(self.loc)]
+                    self.loc.append(nn.Conv2d(channels, boxes * 4, 3, padding=1))
+                    self.conf.append(nn.Conv2d(channels, boxes * CLASSES, 3, padding=1))
+                    self.layers.append(None)
+                else:
+                    _, out, k, s, p = layer
+                    self.layers.append(nn.Sequential(
+                        nn.Conv2d(channels, out, k, s, p, bias=False), nn.BatchNorm2d(out), nn.ReLU()))
+                    channels = out
+
+        def forward(self, x):
+            locs, confs, heads = [], [], 0
+            n = x.shape[0]
+            for layer in self.layers:
+                if layer is None:
+                    locs.append(self.loc[heads](x).permute(0, 2, 3, 1).reshape(n, -1, 4))
+                    confs.append(self.conf[heads](x).permute(0, 2, 3, 1).reshape(n, -1, CLASSES))
+                    heads += 1
+                else:
+                    x = layer(x)
+            return torch.cat(locs, 1), torch.cat(confs, 1)
+
+    return LightSsd()
+
+
+def macs(model, torch):
+    """Multiply-adds of the convolutions for one 300x300 image."""
+    total = 0
+
+    def hook(module, inputs, output):
+        nonlocal total
+        k = module.kernel_size[0] * module.kernel_size[1]
+        total += output.shape[2] * output.shape[3] * module.out_channels * module.in_channels * k
+
+    handles = [m.register_forward_hook(hook) for m in model.modules() if isinstance(m, torch.nn.Conv2d)]
+    with torch.no_grad():
+        model.eval()(torch.zeros(1, 3, 300, 300))
+    for h in handles:
+        h.remove()
+    return total
+
+
+def multibox_loss(torch, loc, conf, loc_t, labels):
+    """SSD's loss: smooth L1 on positives, cross-entropy with 3:1 hard negatives."""
+    f = torch.nn.functional
+    pos = labels > 0
+    num_pos = pos.sum()
+    loss_l = f.smooth_l1_loss(loc[pos], loc_t[pos], reduction="sum")
+    ce = f.cross_entropy(conf.reshape(-1, CLASSES), labels.reshape(-1), reduction="none").reshape(labels.shape)
+    mining = ce.detach().clone()
+    mining[pos] = 0
+    rank = mining.argsort(1, descending=True).argsort(1)
+    neg = rank < 3 * pos.sum(1, keepdim=True)
+    loss_c = ce[pos | neg].sum()
+    return (loss_l + loss_c) / num_pos.clamp(min=1)
+
+
+def median_ms(iters, fn):
+    for _ in range(2):
+        fn()
+    times = []
+    for _ in range(max(iters, 1)):
+        start = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - start) * 1e3)
+    return sorted(times)[len(times) // 2]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--iters", type=int, default=10)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    ensure_venv()
+    import torch
+
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    model = build(torch)
+    params = sum(p.numel() for p in model.parameters())
+    gmacs = macs(model, torch) / 1e9
+
+    frame = torch.randn(1, 3, 300, 300)
+    model.eval()
+
+    def infer():
+        with torch.no_grad():
+            _, conf = model(frame)
+            conf.softmax(-1)
+
+    infer_ms = median_ms(args.iters, infer)
+
+    batch = torch.randn(4, 3, 300, 300)
+    labels = torch.zeros(4, 8732, dtype=torch.long)
+    labels[:, torch.randint(0, 8732, (8,))] = 1
+    loc_t = torch.randn(4, 8732, 4)
+    adam = torch.optim.Adam(model.parameters(), lr=5e-4, betas=(0.9, 0.999), eps=1e-8)
+    model.train()
+
+    def step():
+        adam.zero_grad()
+        loc, conf = model(batch)
+        multibox_loss(torch, loc, conf, loc_t, labels).backward()
+        adam.step()
+
+    train_step_ms = median_ms(args.iters, step)
+    result = {
+        "model": "ssd-light", "framework": f"torch {torch.__version__}", "threads": args.threads,
+        "params": params, "gmacs_per_image": gmacs, "infer_ms": infer_ms, "train_step_ms": train_step_ms,
+    }
+    print(json.dumps(result) if args.json else json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()

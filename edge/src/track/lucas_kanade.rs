@@ -88,7 +88,7 @@ impl LucasKanade {
         2 * self.params.window_radius + 3
     }
 
-    /// Follows every point of `from` (level-0 sample coordinates of `prev`)
+    /// Follows every point of `from` (frame sample coordinates) from `prev`
     /// into `next`, writing the positions to `to` and, to `found`, whether the
     /// window was textured enough and the result lies inside the frame. The
     /// search starts at each point's own position.
@@ -105,14 +105,17 @@ impl LucasKanade {
             .levels
             .min(prev.levels().len())
             .min(next.levels().len());
-        let (width, height) = next.size();
+        let (width, height) = next.frame_size();
+        let (prev_x, prev_y) = prev.origin();
+        let (next_x, next_y) = next.origin();
         for ((&p, q), ok) in from.iter().zip(to.iter_mut()).zip(found.iter_mut()) {
             let top = (1u32 << (levels - 1)) as f32;
-            let mut guess = Point::new(p.x / top, p.y / top);
+            // Each pyramid in its own level coordinates.
+            let mut guess = Point::new((p.x - next_x) / top, (p.y - next_y) / top);
             *ok = true;
             for level in (0..levels).rev() {
                 let scale = (1u32 << level) as f32;
-                let at = Point::new(p.x / scale, p.y / scale);
+                let at = Point::new((p.x - prev_x) / scale, (p.y - prev_y) / scale);
                 let textured = self.refine(prev, next, level, at, &mut guess);
                 if level == 0 {
                     *ok = textured;
@@ -120,6 +123,7 @@ impl LucasKanade {
                     guess = Point::new(guess.x * 2.0, guess.y * 2.0);
                 }
             }
+            guess = Point::new(guess.x + next_x, guess.y + next_y);
             *q = guess;
             let inside = guess.x >= -0.5
                 && guess.y >= -0.5
@@ -201,11 +205,13 @@ impl LucasKanade {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::track::pyramid::Region;
     use crate::track::test_frames::textured;
 
     fn pyramid(frame: &image::RgbImage) -> Pyramid {
         let mut p = Pyramid::default();
-        p.build(frame, 6, 5);
+        let (w, h) = frame.dimensions();
+        p.build(frame, Region::whole(w as usize, h as usize), 6, 5);
         p
     }
 

@@ -11,7 +11,7 @@
 //! [`MedianFlowParams`] are this project's additions.
 
 use super::lucas_kanade::{LucasKanade, LucasKanadeParams, Point};
-use super::pyramid::Pyramid;
+use super::pyramid::{Pyramid, Region};
 use super::{TrackFailure, Tracker};
 use crate::geometry::BBox;
 use image::RgbImage;
@@ -32,10 +32,26 @@ pub struct MedianFlowParams {
     pub min_side: f64,
     /// Failure when less than this share of the box's area is in the frame.
     pub min_inside: f64,
-    /// Drop the points Lucas-Kanade lost (flat window, left the frame) before
-    /// the median filters; OpenCV keeps them in the vote.
-    pub drop_lost_points: bool,
+    /// Measure the residual over the points that passed the filters rather
+    /// than over every point Lucas-Kanade found (OpenCV): points in flat
+    /// areas wander without the target being lost.
+    pub residual_of_kept: bool,
+    /// Shrink the NCC patches to the box's shorter side (at least
+    /// [`MIN_NCC_WINDOW`]), so a small target's patches hold the target
+    /// rather than the background around it.
+    pub ncc_fits_box: bool,
+    /// Failure predictor: fail when the median forward-backward error of the
+    /// candidate points exceeds this many pixels (Kalal's TLD uses 10).
+    pub max_fb_median: Option<f32>,
+    /// Convert and filter only the search area of each frame: the box grown
+    /// on every side by this many times its longer side plus the flow's
+    /// reach on its coarsest level. `None` processes the whole frame
+    /// (OpenCV), which costs the same for a small target as for a large one.
+    pub search_margin: Option<f64>,
 }
+
+/// The smallest NCC patch side [`MedianFlowParams::ncc_fits_box`] shrinks to.
+pub const MIN_NCC_WINDOW: usize = 7;
 
 impl Default for MedianFlowParams {
     fn default() -> Self {
@@ -54,7 +70,10 @@ impl MedianFlowParams {
             max_residual: 10.0,
             min_side: 2.0,
             min_inside: 0.5,
-            drop_lost_points: false,
+            residual_of_kept: false,
+            ncc_fits_box: false,
+            max_fb_median: None,
+            search_margin: None,
         }
     }
 }
@@ -108,8 +127,28 @@ impl MedianFlow {
         &self.params
     }
 
-    fn build(&self, pyramid: &mut Pyramid, frame: &RgbImage) {
-        pyramid.build(frame, self.params.flow.levels, self.flow.min_level_side());
+    /// The part of a `frame`-sized frame whose pyramid tracking from or to
+    /// `around` needs (see [`MedianFlowParams::search_margin`]).
+    fn search_region(&self, frame: &RgbImage, around: &BBox) -> Region {
+        let (width, height) = (frame.width() as usize, frame.height() as usize);
+        let Some(margin) = self.params.search_margin else {
+            return Region::whole(width, height);
+        };
+        let flow = &self.params.flow;
+        let coarsest = (1usize << flow.levels.saturating_sub(1).min(16)) as f64;
+        let grow = margin * around.w.max(around.h) + coarsest * (flow.window_radius + 1) as f64;
+        let clamp = |v: f64, limit: usize| v.clamp(0.0, limit as f64) as usize;
+        let (x0, y0) = (clamp(around.x - grow, width), clamp(around.y - grow, height));
+        let (x1, y1) = (
+            clamp((around.right() + grow).ceil(), width),
+            clamp((around.bottom() + grow).ceil(), height),
+        );
+        Region {
+            x: x0,
+            y: y0,
+            w: x1 - x0,
+            h: y1 - y0,
+        }
     }
 
     /// Why `bbox` cannot be tracked in a `width x height` frame, if it cannot.
@@ -150,23 +189,36 @@ impl MedianFlow {
         for buf in [&mut p.fb_error, &mut p.ncc] {
             buf.resize(len, 0.0);
         }
-        let side = self.params.ncc_window;
+        let side = self.params.ncc_window.max(MIN_NCC_WINDOW);
         p.patch_prev.resize(side * side, 0.0);
         p.patch_next.resize(side * side, 0.0);
     }
 
     /// The NCC of every point's patch in the last frame with its tracked
     /// patch in the new one, into `points.ncc` (-1 where a patch is flat).
-    fn correlate(&mut self) {
-        let side = self.params.ncc_window;
+    fn correlate(&mut self, side: usize) {
         let half = (side as f32 - 1.0) / 2.0;
+        let (prev_x, prev_y) = self.prev.origin();
+        let (next_x, next_y) = self.next.origin();
         let prev = &self.prev.levels()[0];
         let next = &self.next.levels()[0];
         let p = &mut self.points;
         for i in 0..p.start.len() {
             let (a, b) = (p.start[i], p.forward[i]);
-            prev.sample_grid(a.x - half, a.y - half, side, side, &mut p.patch_prev);
-            next.sample_grid(b.x - half, b.y - half, side, side, &mut p.patch_next);
+            prev.sample_grid(
+                a.x - prev_x - half,
+                a.y - prev_y - half,
+                side,
+                side,
+                &mut p.patch_prev,
+            );
+            next.sample_grid(
+                b.x - next_x - half,
+                b.y - next_y - half,
+                side,
+                side,
+                &mut p.patch_next,
+            );
             p.ncc[i] = ncc(&p.patch_prev[..side * side], &p.patch_next[..side * side]);
         }
     }
@@ -188,23 +240,26 @@ impl MedianFlow {
             let error = p.start[i].distance(p.back[i]);
             p.fb_error[i] = if error.is_finite() { error } else { f32::INFINITY };
         }
-        self.correlate();
+        let ncc_side = if self.params.ncc_fits_box {
+            (target.w.min(target.h) as usize)
+                .clamp(MIN_NCC_WINDOW, self.params.ncc_window.max(MIN_NCC_WINDOW))
+        } else {
+            self.params.ncc_window
+        };
+        self.correlate(ncc_side);
 
         let p = &mut self.points;
-        let drop_lost = self.params.drop_lost_points;
-        let candidates = |i: &usize| !drop_lost || (p.found_forward[*i] && p.found_back[*i]);
         let count = p.start.len();
-        let fb_median = median_of(
-            &mut p.values,
-            (0..count).filter(candidates).map(|i| p.fb_error[i]),
-        );
-        let ncc_median = median_of(&mut p.values, (0..count).filter(candidates).map(|i| p.ncc[i]));
+        let fb_median = median_of(&mut p.values, p.fb_error.iter().copied());
+        if let Some(limit) = self.params.max_fb_median {
+            if !(fb_median <= limit) {
+                return Err(TrackFailure::Unreliable { fb_median });
+            }
+        }
+        let ncc_median = median_of(&mut p.values, p.ncc.iter().copied());
         p.kept.clear();
-        p.kept.extend(
-            (0..count)
-                .filter(candidates)
-                .filter(|&i| p.fb_error[i] <= fb_median && p.ncc[i] >= ncc_median),
-        );
+        p.kept
+            .extend((0..count).filter(|&i| p.fb_error[i] <= fb_median && p.ncc[i] >= ncc_median));
         if p.kept.is_empty() || !p.found_forward.contains(&true) {
             return Err(TrackFailure::NoPoints);
         }
@@ -223,12 +278,17 @@ impl MedianFlow {
 
         // Points that disagree with the box's motion: the target is not
         // moving as one rigid patch any more.
-        let residual = median_of(
-            &mut p.values,
-            (0..count).filter(|&i| p.found_forward[i]).map(|i| {
-                (p.forward[i].x - p.start[i].x - shift.x).hypot(p.forward[i].y - p.start[i].y - shift.y)
-            }),
-        );
+        let residual_at = |i: usize| {
+            (p.forward[i].x - p.start[i].x - shift.x).hypot(p.forward[i].y - p.start[i].y - shift.y)
+        };
+        let residual = if self.params.residual_of_kept {
+            median_of(&mut p.values, p.kept.iter().map(|&i| residual_at(i)))
+        } else {
+            median_of(
+                &mut p.values,
+                (0..count).filter(|&i| p.found_forward[i]).map(residual_at),
+            )
+        };
         if residual > self.params.max_residual {
             return Err(TrackFailure::Residual { median_px: residual });
         }
@@ -240,7 +300,7 @@ impl MedianFlow {
             target.w * scale as f64,
             target.h * scale as f64,
         );
-        let (width, height) = self.next.size();
+        let (width, height) = self.next.frame_size();
         self.check_box(&moved, width as f64, height as f64)?;
         Ok(moved)
     }
@@ -250,23 +310,23 @@ impl Tracker for MedianFlow {
     fn init(&mut self, frame: &RgbImage, target: BBox) -> Result<(), TrackFailure> {
         self.target = None;
         self.check_box(&target, frame.width() as f64, frame.height() as f64)?;
-        let mut prev = std::mem::take(&mut self.prev);
-        self.build(&mut prev, frame);
-        self.prev = prev;
+        let region = self.search_region(frame, &target);
+        let (levels, min_side) = (self.params.flow.levels, self.flow.min_level_side());
+        self.prev.build(frame, region, levels, min_side);
         self.target = Some(target);
         Ok(())
     }
 
     fn update(&mut self, frame: &RgbImage) -> Result<BBox, TrackFailure> {
         let target = self.target.ok_or(TrackFailure::NotInitialised)?;
-        let expected = self.prev.size();
+        let expected = self.prev.frame_size();
         let got = (frame.width() as usize, frame.height() as usize);
         if got != expected {
             return Err(TrackFailure::FrameSize { expected, got });
         }
-        let mut next = std::mem::take(&mut self.next);
-        self.build(&mut next, frame);
-        self.next = next;
+        let region = self.search_region(frame, &target);
+        let (levels, min_side) = (self.params.flow.levels, self.flow.min_level_side());
+        self.next.build(frame, region, levels, min_side);
         let moved = self.step(target)?;
         // Only a success moves the tracker on; after a failure it still holds
         // the last good frame and box.

@@ -57,6 +57,13 @@ pub enum TrackFailure {
         /// The median residual displacement in pixels.
         median_px: f32,
     },
+    /// The forward-backward errors predict a failure (their median is above
+    /// the threshold).
+    #[error("tracking is unreliable (median forward-backward error {fb_median:.1} px)")]
+    Unreliable {
+        /// The median forward-backward error in pixels.
+        fb_median: f32,
+    },
     /// The box is (mostly) outside the frame.
     #[error("the box left the frame")]
     LeftFrame,

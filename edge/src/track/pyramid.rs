@@ -4,8 +4,38 @@
 //! at `(i, j)` (OpenCV's convention), so level `l + 1` of the pyramid maps to
 //! level `l` by a plain factor 2. A [`BBox`](crate::geometry::BBox) corner
 //! at continuous `x` is sample `x - 0.5`.
+//!
+//! A pyramid may cover only a region of the frame (the search area around a
+//! target): grey conversion and filtering then cost that region's pixels, not
+//! the frame's. Its levels hold region pixels; [`Pyramid::origin`] maps them
+//! back to frame coordinates.
 
 use image::RgbImage;
+
+/// A rectangle of whole pixels: top-left pixel `x, y`, size `w x h`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Region {
+    /// Left column.
+    pub x: usize,
+    /// Top row.
+    pub y: usize,
+    /// Width.
+    pub w: usize,
+    /// Height.
+    pub h: usize,
+}
+
+impl Region {
+    /// The whole of a `width x height` frame.
+    pub fn whole(width: usize, height: usize) -> Self {
+        Self {
+            x: 0,
+            y: 0,
+            w: width,
+            h: height,
+        }
+    }
+}
 
 /// An 8-bit grey image stored row by row.
 #[derive(Clone, Debug, Default)]
@@ -31,15 +61,20 @@ impl GreyImage {
         &self.data
     }
 
-    /// Converts `frame` to grey in place, reusing this image's buffer. The
-    /// weights are OpenCV's fixed-point BT.601 ones (`0.299 R + 0.587 G +
-    /// 0.114 B`), so both trackers of a comparison see the same grey levels.
-    pub fn set_from_rgb(&mut self, frame: &RgbImage) {
-        let (w, h) = frame.dimensions();
-        self.resize(w as usize, h as usize);
-        for (grey, rgb) in self.data.iter_mut().zip(frame.as_raw().chunks_exact(3)) {
-            let sum = 4899 * rgb[0] as u32 + 9617 * rgb[1] as u32 + 1868 * rgb[2] as u32;
-            *grey = ((sum + (1 << 13)) >> 14) as u8;
+    /// Converts `region` of `frame` (inside it) to grey in place, reusing this
+    /// image's buffer. The weights are OpenCV's fixed-point BT.601 ones
+    /// (`0.299 R + 0.587 G + 0.114 B`), so both trackers of a comparison see
+    /// the same grey levels.
+    pub fn set_from_rgb(&mut self, frame: &RgbImage, region: Region) {
+        self.resize(region.w, region.h);
+        let stride = frame.width() as usize * 3;
+        let rows = frame.as_raw().chunks_exact(stride).skip(region.y);
+        for (out, row) in self.data.chunks_exact_mut(region.w.max(1)).zip(rows) {
+            let row = &row[region.x * 3..][..region.w * 3];
+            for (grey, rgb) in out.iter_mut().zip(row.chunks_exact(3)) {
+                let sum = 4899 * rgb[0] as u32 + 9617 * rgb[1] as u32 + 1868 * rgb[2] as u32;
+                *grey = ((sum + (1 << 13)) >> 14) as u8;
+            }
         }
     }
 
@@ -101,16 +136,35 @@ pub struct Pyramid {
     levels: Vec<GreyImage>,
     used: usize,
     row: Vec<u16>,
+    origin: (usize, usize),
+    frame: (usize, usize),
 }
 
 impl Pyramid {
-    /// Rebuilds the pyramid from `frame` with up to `max_levels` levels,
-    /// stopping early where a level would be smaller than `min_side` pixels.
-    pub fn build(&mut self, frame: &RgbImage, max_levels: usize, min_side: usize) {
+    /// Rebuilds the pyramid from `region` of `frame` (clipped to the frame)
+    /// with up to `max_levels` levels, stopping early where a level would be
+    /// smaller than `min_side` pixels. The region's corner is moved up-left
+    /// to a multiple of `2^(max_levels - 1)`, so every level's pixels lie on
+    /// the grid of the whole frame's pyramid.
+    pub fn build(&mut self, frame: &RgbImage, region: Region, max_levels: usize, min_side: usize) {
+        let (width, height) = (frame.width() as usize, frame.height() as usize);
+        let align = 1 << max_levels.saturating_sub(1).min(16);
+        let (x, y) = (
+            region.x.min(width) / align * align,
+            region.y.min(height) / align * align,
+        );
+        let clipped = Region {
+            x,
+            y,
+            w: (region.x + region.w).min(width).saturating_sub(x),
+            h: (region.y + region.h).min(height).saturating_sub(y),
+        };
+        self.origin = (x, y);
+        self.frame = (width, height);
         if self.levels.is_empty() {
             self.levels.push(GreyImage::default());
         }
-        self.levels[0].set_from_rgb(frame);
+        self.levels[0].set_from_rgb(frame, clipped);
         self.used = 1;
         while self.used < max_levels {
             let below = &self.levels[self.used - 1];
@@ -132,9 +186,16 @@ impl Pyramid {
         &self.levels[..self.used]
     }
 
-    /// Size `(width, height)` of level 0, `(0, 0)` before the first build.
-    pub fn size(&self) -> (usize, usize) {
-        self.levels.first().map_or((0, 0), |l| (l.width, l.height))
+    /// Size `(width, height)` of the frame the pyramid was built from,
+    /// `(0, 0)` before the first build.
+    pub fn frame_size(&self) -> (usize, usize) {
+        self.frame
+    }
+
+    /// The frame pixel at the top-left of level 0: frame coordinates minus
+    /// the origin are level-0 coordinates.
+    pub fn origin(&self) -> (f32, f32) {
+        (self.origin.0 as f32, self.origin.1 as f32)
     }
 }
 
@@ -200,7 +261,7 @@ mod tests {
             }
         });
         let mut grey = GreyImage::default();
-        grey.set_from_rgb(&frame);
+        grey.set_from_rgb(&frame, Region::whole(2, 1));
         // 0.299 * 255 = 76.2; 0.299 * 10 + 0.587 * 200 + 0.114 * 30 = 123.8.
         assert_eq!(grey.pixels(), &[76, 124]);
     }
@@ -209,7 +270,7 @@ mod tests {
     fn pyramid_halves_and_keeps_flat_images_flat() {
         let frame = RgbImage::from_pixel(41, 20, Rgb([90, 90, 90]));
         let mut pyramid = Pyramid::default();
-        pyramid.build(&frame, 6, 5);
+        pyramid.build(&frame, Region::whole(41, 20), 6, 5);
         let sizes: Vec<_> = pyramid.levels().iter().map(|l| (l.width(), l.height())).collect();
         assert_eq!(sizes, [(41, 20), (21, 10), (11, 5)]);
         assert!(pyramid
@@ -222,12 +283,39 @@ mod tests {
     fn sampling_interpolates_and_clamps_at_borders() {
         let frame = RgbImage::from_fn(4, 4, |x, _| Rgb([(x * 40) as u8; 3]));
         let mut grey = GreyImage::default();
-        grey.set_from_rgb(&frame);
+        grey.set_from_rgb(&frame, Region::whole(4, 4));
         let mut out = [0.0f32; 6];
         grey.sample_grid(0.5, 1.0, 3, 2, &mut out);
         assert_eq!(out, [20.0, 60.0, 100.0, 20.0, 60.0, 100.0]);
         // Left of the image the border column repeats.
         grey.sample_grid(-3.0, -3.0, 2, 1, &mut out);
         assert_eq!(&out[..2], &[0.0, 0.0]);
+    }
+
+    #[test]
+    fn a_region_pyramid_matches_the_whole_frame_inside() {
+        let frame = RgbImage::from_fn(96, 80, |x, y| Rgb([((x * 7 + y * 3) % 251) as u8; 3]));
+        let (mut whole, mut part) = (Pyramid::default(), Pyramid::default());
+        whole.build(&frame, Region::whole(96, 80), 3, 5);
+        part.build(
+            &frame,
+            Region {
+                x: 37,
+                y: 21,
+                w: 40,
+                h: 50,
+            },
+            3,
+            5,
+        );
+        assert_eq!(part.origin(), (36.0, 20.0));
+        // Level 1, away from the region's borders.
+        let (w, p) = (&whole.levels()[1], &part.levels()[1]);
+        for (y, x) in [(4, 4), (10, 12), (15, 5)] {
+            assert_eq!(
+                p.pixels()[y * p.width() + x],
+                w.pixels()[(y + 10) * w.width() + x + 18]
+            );
+        }
     }
 }

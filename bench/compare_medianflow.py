@@ -1,0 +1,157 @@
+#!/usr/bin/env python3
+"""Our Median Flow against OpenCV's, under the same scripted user.
+
+    python3 bench/compare_medianflow.py DIR [DIR ...]
+
+For each sequence folder (img/ + groundtruth.txt, the contract's layout) this
+runs OpenCV's `cv2.legacy.TrackerMedianFlow_create` under the contract's
+scripted user (click on the first target frame; after a scored frame with
+failure or IoU < 0.5, or a failure on a frame without the target, click on
+the next target frame; clicks restart the tracker from the ground-truth box),
+runs `clickbait-edge track --seq DIR --json` (release build), and prints both
+trackers' figures side by side. Frame decoding is outside both timings.
+
+On first use it creates bench/.venv and installs opencv-contrib-python-headless
+and numpy there, then re-runs itself inside it.
+"""
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+VENV = ROOT / "bench" / ".venv"
+PACKAGES = ["opencv-contrib-python-headless", "numpy"]
+FRAME_SUFFIXES = {".jpg", ".jpeg", ".png"}
+LOST_BELOW_IOU = 0.5
+
+
+def ensure_venv():
+    """Re-executes this script inside bench/.venv, creating it if needed."""
+    python = VENV / "bin" / "python"
+    if Path(sys.prefix).resolve() == VENV.resolve():
+        return
+    if not python.exists():
+        subprocess.run([sys.executable, "-m", "venv", str(VENV)], check=True)
+        subprocess.run([str(python), "-m", "pip", "install", "-q", *PACKAGES], check=True)
+    os.execv(str(python), [str(python), __file__, *sys.argv[1:]])
+
+
+def read_groundtruth(seq):
+    """One box (x, y, w, h) or None per line; NaN or all-zero lines are None."""
+    path = next((seq / n for n in ("groundtruth.txt", "groundtruth_rect.txt") if (seq / n).is_file()), None)
+    if path is None:
+        sys.exit(f"{seq}: no groundtruth.txt or groundtruth_rect.txt")
+    boxes = []
+    for line in path.read_text().rstrip().splitlines():
+        values = [float(v) for v in line.replace(",", " ").split()]
+        absent = any(math.isnan(v) for v in values) or all(v == 0 for v in values)
+        boxes.append(None if absent else tuple(values))
+    return boxes
+
+
+def iou(a, b):
+    """IoU in continuous coordinates (no +1), as the contract."""
+    ix = max(0.0, min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = a[2] * a[3] + b[2] * b[3] - inter
+    return inter / union if union > 0 else 0.0
+
+
+def replay_opencv(seq):
+    """The scripted user over OpenCV's Median Flow; returns the contract's figures."""
+    import cv2
+
+    frames = sorted(p for p in (seq / "img").iterdir() if p.suffix.lower() in FRAME_SUFFIXES)
+    truth = read_groundtruth(seq)
+    if len(frames) != len(truth):
+        sys.exit(f"{seq}: {len(truth)} ground-truth lines for {len(frames)} frames")
+    tracker, clicks, scores, calls, spent = None, 0, [], 0, 0.0
+    for path, box in zip(frames, truth):
+        if tracker is None and box is None:
+            continue
+        image = cv2.imread(str(path))
+        if tracker is None:
+            began = time.perf_counter()
+            # Legacy trackers cannot be initialised twice: a click makes a new one.
+            tracker = cv2.legacy.TrackerMedianFlow_create()
+            tracker.init(image, tuple(float(v) for v in box))
+            spent += time.perf_counter() - began
+            calls += 1
+            clicks += 1
+            continue
+        began = time.perf_counter()
+        ok, found = tracker.update(image)
+        spent += time.perf_counter() - began
+        calls += 1
+        held = ok
+        if box is not None:
+            score = iou(found, box) if ok else 0.0
+            scores.append(score)
+            held = ok and score >= LOST_BELOW_IOU
+        if not held:
+            tracker = None
+    return {
+        "frames": len(frames),
+        "target_frames": sum(b is not None for b in truth),
+        "scored_frames": len(scores),
+        "clicks": clicks,
+        "mean_iou": sum(scores) / len(scores) if scores else None,
+        "success_050": sum(s >= LOST_BELOW_IOU for s in scores) / len(scores) if scores else None,
+        "fps": calls / spent if spent > 0 else None,
+    }
+
+
+def replay_ours(binary, seq, extra):
+    """`clickbait-edge track --seq DIR --json` and its one JSON object."""
+    out = subprocess.run([str(binary), "track", "--seq", str(seq), "--json", *extra], check=True,
+                         capture_output=True, text=True)
+    return json.loads(out.stdout)
+
+
+def cell(value, digits):
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def main():
+    ensure_venv()
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("seqs", nargs="+", type=Path, help="sequence folders")
+    parser.add_argument("--bin", type=Path, default=ROOT / "target" / "release" / "clickbait-edge",
+                        help="the clickbait-edge binary (built with cargo --release unless --no-build)")
+    parser.add_argument("--no-build", action="store_true", help="use --bin as it is")
+    parser.add_argument("--ours-arg", action="append", default=[],
+                        help="extra argument for `clickbait-edge track` (repeatable)")
+    parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    args = parser.parse_args()
+    if not args.no_build:
+        subprocess.run(["cargo", "build", "--release", "-q", "-p", "clickbait-edge"], cwd=ROOT, check=True)
+
+    import cv2
+
+    results = {}
+    for seq in args.seqs:
+        results[str(seq)] = {"ours": replay_ours(args.bin, seq, args.ours_arg), "opencv": replay_opencv(seq)}
+    if args.json:
+        print(json.dumps(results))
+        return
+    print(f"OpenCV {cv2.__version__}, {cv2.getNumThreads()} threads; ours: {args.bin.name} {' '.join(args.ours_arg)}")
+    header = f"{'sequence':<28} {'frames':>6} {'targets':>7} {'tracker':<7} {'clicks':>6} {'scored':>6} " \
+             f"{'meanIoU':>7} {'succ@.5':>7} {'fps':>7}"
+    print(header)
+    print("-" * len(header))
+    for seq, pair in results.items():
+        for name, r in pair.items():
+            print(f"{Path(seq).name[:28]:<28} {r['frames']:>6} {r['target_frames']:>7} {name:<7} {r['clicks']:>6} "
+                  f"{r['scored_frames']:>6} {cell(r['mean_iou'], 3):>7} {cell(r['success_050'], 3):>7} "
+                  f"{cell(r['fps'], 0):>7}")
+
+
+if __name__ == "__main__":
+    main()

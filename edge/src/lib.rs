@@ -14,4 +14,5 @@ pub mod geometry;
 pub mod metrics;
 pub mod scenario;
 pub mod sequence;
+pub mod track;
 pub mod train;

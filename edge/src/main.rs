@@ -24,6 +24,8 @@ enum Command {
     Inspect(cmd::inspect::Args),
     /// Pretrain a network on rendered data (`pretrain detector`).
     Pretrain(cmd::pretrain::Args),
+    /// Replay a sequence folder through the tracker with the scripted user.
+    Track(cmd::track::Args),
     /// Render a built-in scenario (or all four) into sequence folders.
     Scenario(cmd::scenario::Args),
 }
@@ -34,6 +36,7 @@ fn main() -> anyhow::Result<()> {
         Command::Detect(args) => cmd::detect::run(args),
         Command::Inspect(args) => cmd::inspect::run(args),
         Command::Pretrain(args) => cmd::pretrain::run(args),
+        Command::Track(args) => cmd::track::run(args),
         Command::Scenario(args) => cmd::scenario::run(args),
     }
 }

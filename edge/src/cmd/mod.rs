@@ -4,6 +4,7 @@ pub mod ap;
 pub mod detect;
 pub mod inspect;
 pub mod pretrain;
+pub mod track;
 pub mod scenario;
 
 /// Prints `value` as the single JSON object a `--json` command writes to stdout.

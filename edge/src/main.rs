@@ -18,6 +18,8 @@ struct Cli {
 enum Command {
     /// VOC2007 AP of a detections CSV against a sequence folder's ground truth.
     Ap(cmd::ap::Args),
+    /// Median times of an online round, inference and tracking (`--json`).
+    Bench(cmd::bench::Args),
     /// Run the detector on every frame of a sequence folder into a detections CSV.
     Detect(cmd::detect::Args),
     /// Inspect a sequence folder: frames, size, target frames.
@@ -33,6 +35,7 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Ap(args) => cmd::ap::run(args),
+        Command::Bench(args) => cmd::bench::run(args),
         Command::Detect(args) => cmd::detect::run(args),
         Command::Inspect(args) => cmd::inspect::run(args),
         Command::Pretrain(args) => cmd::pretrain::run(args),

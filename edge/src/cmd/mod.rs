@@ -1,6 +1,7 @@
 //! One module per subcommand: its clap arguments and its `run`.
 
 pub mod ap;
+pub mod bench;
 pub mod detect;
 pub mod inspect;
 pub mod pretrain;

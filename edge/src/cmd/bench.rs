@@ -1,0 +1,139 @@
+//! `clickbait-edge bench [--json]`: median times of the edge's per-frame and
+//! per-round work on synthetic frames.
+
+use clickbait_edge::detect::{self, Ssd, SsdConfig};
+use clickbait_edge::geometry::BBox;
+use clickbait_edge::track::{MedianFlow, MedianFlowParams, Tracker};
+use clickbait_edge::train::online::online_batch;
+use clickbait_edge::train::{AdamParams, Trainer};
+use image::{Rgb, RgbImage};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::json;
+use std::time::Instant;
+
+/// Arguments of `bench`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Detector configuration: ssd-light or ssd300-vgg16.
+    #[arg(long, default_value = "ssd-light")]
+    model: String,
+    /// Device: cpu or cuda.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+    /// Timed repetitions of each measurement (after two untimed ones).
+    #[arg(long, default_value_t = 10)]
+    iters: usize,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// A textured frame: random grey-level blocks smoothed into blobs, so that
+/// both the detector and the tracker see structure.
+fn texture(side: u32, rng: &mut impl Rng) -> RgbImage {
+    let cells = side / 8 + 2;
+    let grid: Vec<[f32; 3]> = (0..cells * cells)
+        .map(|_| [rng.random_range(0.0..255.0), rng.random_range(0.0..255.0), 90.0])
+        .collect();
+    RgbImage::from_fn(side, side, |x, y| {
+        let (fx, fy) = (x as f32 / 8.0, y as f32 / 8.0);
+        let (cx, cy) = (fx as u32, fy as u32);
+        let (tx, ty) = (fx.fract(), fy.fract());
+        let at = |i: u32, j: u32| grid[(j * cells + i) as usize];
+        let mix = |c: usize| {
+            let top = at(cx, cy)[c] * (1.0 - tx) + at(cx + 1, cy)[c] * tx;
+            let bottom = at(cx, cy + 1)[c] * (1.0 - tx) + at(cx + 1, cy + 1)[c] * tx;
+            (top * (1.0 - ty) + bottom * ty) as u8
+        };
+        Rgb([mix(0), mix(1), mix(2)])
+    })
+}
+
+/// Median of `iters` timings of `f` in milliseconds, after two warm-up calls.
+fn median_ms(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
+    for _ in 0..2 {
+        f()?;
+    }
+    let mut ms = Vec::with_capacity(iters);
+    for _ in 0..iters.max(1) {
+        let start = Instant::now();
+        f()?;
+        ms.push(start.elapsed().as_secs_f64() * 1e3);
+    }
+    ms.sort_by(f64::total_cmp);
+    Ok(ms[ms.len() / 2])
+}
+
+/// Times an online round (batch of 4 at the input size; `batch_ms` of it
+/// builds and augments the batch), inference on one frame, taking a weight
+/// snapshot to publish, and a tracker update on a 720 x 720 frame.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let config = SsdConfig::from_name(&args.model)
+        .ok_or_else(|| anyhow::anyhow!("unknown model {:?} (ssd-light or ssd300-vgg16)", args.model))?;
+    let device = detect::device(&args.device)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let side = config.input_size() as u32;
+    let frame = texture(side, &mut rng);
+    let target = BBox::new(
+        side as f64 * 0.4,
+        side as f64 * 0.3,
+        side as f64 * 0.15,
+        side as f64 * 0.1,
+    );
+
+    let mut trainer = Trainer::new(config, &device, AdamParams::default(), 1)?;
+    // Learned parameters only, not BatchNorm's running statistics.
+    let params: usize = trainer
+        .shapes()
+        .iter()
+        .filter(|(name, _)| !name.contains("running_"))
+        .map(|(_, dims)| dims.iter().product::<usize>())
+        .sum();
+    let batch_ms = median_ms(args.iters, || {
+        online_batch(&frame, target, &mut rng);
+        Ok(())
+    })?;
+    let train_step_ms = median_ms(args.iters, || Ok(trainer.round(&frame, target).map(drop)?))?;
+    let detector = trainer.snapshot()?;
+    let infer_ms = median_ms(args.iters, || Ok(detector.detect(&frame).map(drop)?))?;
+    let snapshot_ms = median_ms(args.iters, || Ok(trainer.snapshot().map(drop)?))?;
+
+    let big = texture(720, &mut rng);
+    let mut tracker = MedianFlow::new(MedianFlowParams::default());
+    tracker.init(&big, BBox::new(300.0, 300.0, 60.0, 60.0))?;
+    let shifted: Vec<RgbImage> = (1..=2)
+        .map(|s| RgbImage::from_fn(720, 720, |x, y| *big.get_pixel(x.saturating_sub(s), y)))
+        .collect();
+    let mut next = 0;
+    let track_ms = median_ms(args.iters, || {
+        // Alternating between two shifted frames keeps the target in view.
+        next = 1 - next;
+        tracker
+            .update(&shifted[next])
+            .map(drop)
+            .or_else(|_| tracker.init(&big, BBox::new(300.0, 300.0, 60.0, 60.0)))?;
+        Ok(())
+    })?;
+
+    let summary = json!({
+        "model": config.name(),
+        "device": args.device,
+        "train_step_ms": train_step_ms,
+        "infer_ms": infer_ms,
+        "segment_ms": null,
+        "track_ms": track_ms,
+        "snapshot_ms": snapshot_ms,
+        "batch_ms": batch_ms,
+        "input_size": config.input_size(),
+        "gmacs_per_image": Ssd::macs(config) as f64 / 1e9,
+        "params": params,
+        "threads": candle_core::utils::get_num_threads(),
+    });
+    if args.json {
+        super::print_json(&summary)
+    } else {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+        Ok(())
+    }
+}

@@ -6,9 +6,9 @@
 //! whose forward-backward error is at most the median and whose patch
 //! correlation (NCC) is at least the median. The box moves by the median
 //! displacement of those points and scales by the median ratio of their
-//! pairwise distances. The defaults reproduce OpenCV's
-//! `legacy::TrackerMedianFlow`; the switches documented on
-//! [`MedianFlowParams`] are this project's additions.
+//! pairwise distances. [`MedianFlowParams::opencv`] reproduces OpenCV's
+//! `legacy::TrackerMedianFlow`; the default adds what measured better on the
+//! rendered scenarios (see [`MedianFlowParams::default`]).
 
 use super::lucas_kanade::{LucasKanade, LucasKanadeParams, Point};
 use super::pyramid::{Pyramid, Region};
@@ -54,14 +54,29 @@ pub struct MedianFlowParams {
 pub const MIN_NCC_WINDOW: usize = 7;
 
 impl Default for MedianFlowParams {
+    /// OpenCV's settings changed where that cut clicks on the rendered
+    /// scenarios (issue 3 holds the measurements): a 9x9 flow window (3x3
+    /// drifts on low texture), NCC patches fitted to small boxes, the residual
+    /// over the kept points only, and five pyramid levels over a search area
+    /// of half a box side around the box (about 2x faster at equal clicks).
     fn default() -> Self {
-        Self::opencv()
+        Self {
+            flow: LucasKanadeParams {
+                window_radius: 4,
+                levels: 5,
+                ..LucasKanadeParams::default()
+            },
+            ncc_fits_box: true,
+            residual_of_kept: true,
+            search_margin: Some(0.5),
+            ..Self::opencv()
+        }
     }
 }
 
 impl MedianFlowParams {
     /// OpenCV's `TrackerMedianFlow::Params` defaults, with this project's
-    /// frame checks (which OpenCV lacks) and no additions.
+    /// box checks (which OpenCV lacks) and none of its additions.
     pub fn opencv() -> Self {
         Self {
             grid: 10,
@@ -477,8 +492,9 @@ mod tests {
 
     #[test]
     fn residual_threshold_decides_failure() {
-        // Half the box stays, half moves by 20 px: the median residual is
-        // about 10 px, above a 5 px threshold and below a 30 px one.
+        // Half the box stays, half moves by 20 px: the median residual over
+        // all points (OpenCV's rule) is about 10 px, above a 5 px threshold
+        // and below a 30 px one.
         let target = BBox::new(60.0, 40.0, 80.0, 60.0);
         let still = textured(W, H, 0.0, 0.0, 1.0);
         let moved = textured(W, H, 0.0, 20.0, 1.0);
@@ -487,7 +503,7 @@ mod tests {
         });
         let with_limit = |max_residual| MedianFlowParams {
             max_residual,
-            ..MedianFlowParams::default()
+            ..MedianFlowParams::opencv()
         };
         let strict = start(with_limit(5.0), target).update(&split);
         assert!(
@@ -515,6 +531,63 @@ mod tests {
             tracker.update(&RgbImage::new(10, 10)),
             Err(TrackFailure::FrameSize { .. })
         ));
+    }
+
+    #[test]
+    fn forward_backward_predictor_fails_before_the_vote() {
+        let target = BBox::new(70.0, 50.0, 40.0, 30.0);
+        let params = MedianFlowParams {
+            max_fb_median: Some(0.5),
+            ..MedianFlowParams::default()
+        };
+        assert!(start(params, target)
+            .update(&textured(W, H, 2.0, 1.0, 1.0))
+            .is_ok());
+        let frame = textured(W, H, 0.0, 0.0, 1.0);
+        let scrambled = RgbImage::from_fn(W, H, |x, y| {
+            *frame.get_pixel((x * 7 + y * 13) % W, (y * 11 + x * 3) % H)
+        });
+        let failure = start(params, target).update(&scrambled);
+        assert!(
+            matches!(failure, Err(TrackFailure::Unreliable { fb_median }) if fb_median > 0.5),
+            "{failure:?}"
+        );
+    }
+
+    #[test]
+    fn a_search_region_tracks_like_the_whole_frame() {
+        let (w, h) = (400, 300);
+        let target = BBox::new(150.0, 120.0, 24.0, 20.0);
+        let regional = MedianFlowParams {
+            search_margin: Some(0.5),
+            ..MedianFlowParams::default()
+        };
+        let frames: Vec<_> = (0..3)
+            .map(|k| textured(w, h, 3.0 * k as f64, 2.0 * k as f64, 1.0))
+            .collect();
+        let whole = MedianFlowParams {
+            search_margin: None,
+            ..regional
+        };
+        let boxes: Vec<_> = [whole, regional]
+            .into_iter()
+            .map(|params| {
+                let mut tracker = MedianFlow::new(params);
+                tracker.init(&frames[0], target).unwrap();
+                [
+                    tracker.update(&frames[1]).unwrap(),
+                    tracker.update(&frames[2]).unwrap(),
+                ]
+            })
+            .collect();
+        assert!(
+            boxes[1].iter().zip(&boxes[0]).all(|(a, b)| close(a, b, 0.05)),
+            "{boxes:?}"
+        );
+        assert!(
+            close(&boxes[1][1], &BBox::new(156.0, 124.0, 24.0, 20.0), 0.3),
+            "{boxes:?}"
+        );
     }
 
     #[test]

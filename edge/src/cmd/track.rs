@@ -28,10 +28,58 @@ pub struct Args {
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
-    /// Run OpenCV's Median Flow settings without this project's additions
-    /// (for measuring what each addition brings).
+    #[command(flatten)]
+    tuning: Tuning,
+}
+
+/// Hidden switches over the tracker's settings, for measuring what each of
+/// this project's additions to Median Flow brings.
+#[derive(clap::Args)]
+struct Tuning {
+    /// Start from OpenCV's settings instead of this project's defaults.
     #[arg(long, hide = true)]
     opencv_params: bool,
+    /// Half side of the flow window.
+    #[arg(long, hide = true)]
+    window_radius: Option<usize>,
+    /// Pyramid levels.
+    #[arg(long, hide = true)]
+    levels: Option<usize>,
+    /// Search area margin in box sides; 0 or less for the whole frame.
+    #[arg(long, hide = true)]
+    search_margin: Option<f64>,
+    /// Fit the NCC patches to the box.
+    #[arg(long, hide = true)]
+    ncc_fits_box: Option<bool>,
+    /// Fit the flow window to the box.
+    #[arg(long, hide = true)]
+    window_fits_box: Option<bool>,
+    /// Measure the residual over the kept points only.
+    #[arg(long, hide = true)]
+    residual_of_kept: Option<bool>,
+    /// Fail when the median forward-backward error exceeds this (pixels).
+    #[arg(long, hide = true)]
+    max_fb_median: Option<f32>,
+}
+
+impl Tuning {
+    fn params(&self) -> MedianFlowParams {
+        let mut p = if self.opencv_params {
+            MedianFlowParams::opencv()
+        } else {
+            MedianFlowParams::default()
+        };
+        p.flow.window_radius = self.window_radius.unwrap_or(p.flow.window_radius);
+        p.flow.levels = self.levels.unwrap_or(p.flow.levels);
+        if let Some(margin) = self.search_margin {
+            p.search_margin = (margin > 0.0).then_some(margin);
+        }
+        p.ncc_fits_box = self.ncc_fits_box.unwrap_or(p.ncc_fits_box);
+        p.window_fits_box = self.window_fits_box.unwrap_or(p.window_fits_box);
+        p.residual_of_kept = self.residual_of_kept.unwrap_or(p.residual_of_kept);
+        p.max_fb_median = self.max_fb_median.or(p.max_fb_median);
+        p
+    }
 }
 
 /// Replays the folder and prints the contract's figures.
@@ -41,12 +89,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let seq = Sequence::open(&args.seq)
         .with_context(|| format!("reading sequence folder {}", args.seq.display()))?;
-    let params = if args.opencv_params {
-        MedianFlowParams::opencv()
-    } else {
-        MedianFlowParams::default()
-    };
-    let mut tracker = MedianFlow::new(params);
+    let mut tracker = MedianFlow::new(args.tuning.params());
     let run = replay(&seq, &mut tracker, |_, truth| truth)
         .with_context(|| format!("replaying {}", args.seq.display()))?;
     let summary = json!({

@@ -61,6 +61,8 @@ impl Default for LucasKanadeParams {
 #[derive(Clone, Debug)]
 pub struct LucasKanade {
     params: LucasKanadeParams,
+    /// The window radius in use, at most `params.window_radius`.
+    radius: usize,
     /// The previous frame's window with a one-pixel rim for the gradients.
     rim: Vec<f32>,
     template: Vec<f32>,
@@ -75,12 +77,19 @@ impl LucasKanade {
         let side = 2 * params.window_radius + 1;
         Self {
             params,
+            radius: params.window_radius,
             rim: vec![0.0; (side + 2) * (side + 2)],
             template: vec![0.0; side * side],
             grad_x: vec![0.0; side * side],
             grad_y: vec![0.0; side * side],
             warped: vec![0.0; side * side],
         }
+    }
+
+    /// Uses a window of half side `radius` (at least 1, at most the
+    /// configured one) from now on.
+    pub fn set_window_radius(&mut self, radius: usize) {
+        self.radius = radius.clamp(1, self.params.window_radius.max(1));
     }
 
     /// The smallest pyramid level side the solver can use.
@@ -100,11 +109,13 @@ impl LucasKanade {
         to: &mut [Point],
         found: &mut [bool],
     ) {
+        // Level 0 always exists once built, so at least one level runs.
         let levels = self
             .params
             .levels
             .min(prev.levels().len())
-            .min(next.levels().len());
+            .min(next.levels().len())
+            .max(1);
         let (width, height) = next.frame_size();
         let (prev_x, prev_y) = prev.origin();
         let (next_x, next_y) = next.origin();
@@ -137,8 +148,8 @@ impl LucasKanade {
     /// window matches the window around `at` (in `prev`). Returns false, and
     /// leaves `guess` alone, when the window is too flat to solve.
     fn refine(&mut self, prev: &Pyramid, next: &Pyramid, level: usize, at: Point, guess: &mut Point) -> bool {
-        let r = self.params.window_radius as f32;
-        let side = 2 * self.params.window_radius + 1;
+        let r = self.radius as f32;
+        let side = 2 * self.radius + 1;
         let wide = side + 2;
         prev.levels()[level].sample_grid(at.x - r - 1.0, at.y - r - 1.0, wide, wide, &mut self.rim);
         let (mut gxx, mut gxy, mut gyy) = (0.0f32, 0.0f32, 0.0f32);

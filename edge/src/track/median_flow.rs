@@ -40,6 +40,10 @@ pub struct MedianFlowParams {
     /// [`MIN_NCC_WINDOW`]), so a small target's patches hold the target
     /// rather than the background around it.
     pub ncc_fits_box: bool,
+    /// Shrink the flow window to a quarter of the box's shorter side (at
+    /// least 3x3), so the windows of a tiny target do not follow the
+    /// background around it.
+    pub window_fits_box: bool,
     /// Failure predictor: fail when the median forward-backward error of the
     /// candidate points exceeds this many pixels (Kalal's TLD uses 10).
     pub max_fb_median: Option<f32>,
@@ -87,6 +91,7 @@ impl MedianFlowParams {
             min_inside: 0.5,
             residual_of_kept: false,
             ncc_fits_box: false,
+            window_fits_box: false,
             max_fb_median: None,
             search_margin: None,
         }
@@ -241,6 +246,12 @@ impl MedianFlow {
     /// One Median Flow step from `self.prev` to `self.next`: the new box.
     fn step(&mut self, target: BBox) -> Result<BBox, TrackFailure> {
         self.lay_grid(&target);
+        let radius = self.params.flow.window_radius;
+        self.flow.set_window_radius(if self.params.window_fits_box {
+            (target.w.min(target.h) / 4.0) as usize
+        } else {
+            radius
+        });
         let p = &mut self.points;
         self.flow.track(
             &self.prev,

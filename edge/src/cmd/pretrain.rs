@@ -7,6 +7,7 @@
 use anyhow::Context;
 use clickbait_edge::detect::{self, SsdConfig};
 use clickbait_edge::train::pretrain::PretrainData;
+use clickbait_edge::train::voc::VocSet;
 use clickbait_edge::train::{checkpoint, AdamParams, Trainer};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -53,6 +54,10 @@ struct DetectorArgs {
     /// Write a checkpoint every this many steps (and at the end).
     #[arg(long, default_value_t = 250)]
     checkpoint_every: u64,
+    /// A PASCAL VOC folder (e.g. VOC2007/, all classes as one) to fill half
+    /// of every batch.
+    #[arg(long)]
+    voc: Option<PathBuf>,
     /// Continue from `--out` (weights, optimizer state, step count).
     #[arg(long)]
     resume: bool,
@@ -89,13 +94,23 @@ fn detector(args: DetectorArgs) -> anyhow::Result<()> {
     } else {
         Trainer::new(config, &device, params, args.seed)?
     };
+    let voc = args
+        .voc
+        .as_ref()
+        .map(|dir| VocSet::open(dir).with_context(|| format!("reading VOC folder {}", dir.display())))
+        .transpose()?;
+    let voc_note = args
+        .voc
+        .as_ref()
+        .map_or(String::new(), |d| format!(" --voc {}", d.display()));
     let data = PretrainData {
         seed: args.seed,
         batch: args.batch,
         scene_size: args.scene_size,
+        voc,
     };
     let source = format!(
-        "clickbait-edge pretrain detector --model {config} --steps {} --batch {} --lr {} --scene-size {} --seed {}",
+        "clickbait-edge pretrain detector --model {config} --steps {} --batch {} --lr {} --scene-size {} --seed {}{voc_note}",
         args.steps, args.batch, args.lr, args.scene_size, args.seed
     );
     let start = trainer.adam().steps();
@@ -107,8 +122,9 @@ fn detector(args: DetectorArgs) -> anyhow::Result<()> {
     // Loss averaged over recent steps: single batches are noisy.
     let mut smoothed = None;
     for step in start..args.steps {
+        let batch = data.batch(step)?;
         let loss = trainer
-            .step(&data.batch(step))
+            .step(&batch)
             .with_context(|| format!("step {}", step + 1))?;
         let s = smoothed.map_or(loss, |s: f32| 0.98 * s + 0.02 * loss);
         smoothed = Some(s);

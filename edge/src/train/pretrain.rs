@@ -1,17 +1,19 @@
 //! Pretraining data: the renderer's objectness scenes (every object kind as
-//! the one object class), augmented as Section III-A's pretraining.
+//! the one object class) and, where given, a PASCAL VOC folder ([`VocSet`]),
+//! augmented as Section III-A's pretraining.
 //!
 //! Batches are a pure function of the seed and the step number, so a run
 //! resumed from a checkpoint sees exactly the data an uninterrupted run would.
 
 use super::augment::{self, Sample};
+use super::voc::{VocError, VocSet};
 use crate::scenario::objects::render_object_scene;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 /// What a pretraining run draws its batches from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug)]
 pub struct PretrainData {
     /// Seed of the scenes and of the augmentation.
     pub seed: u64,
@@ -19,6 +21,8 @@ pub struct PretrainData {
     pub batch: usize,
     /// Side of the rendered (square) scenes, in pixels.
     pub scene_size: u32,
+    /// VOC images, which then fill the second half of every batch.
+    pub voc: Option<VocSet>,
 }
 
 impl PretrainData {
@@ -32,15 +36,25 @@ impl PretrainData {
     }
 
     /// The augmented batch of optimizer step `step` (0-based): scenes
-    /// `step * batch ..`, rendered in parallel.
-    pub fn batch(&self, step: u64) -> Vec<Sample> {
+    /// `step * batch ..` (the first half of the batch when VOC images fill the
+    /// rest), rendered or read in parallel.
+    pub fn batch(&self, step: u64) -> Result<Vec<Sample>, VocError> {
+        let rendered = if self.voc.is_some() {
+            self.batch / 2
+        } else {
+            self.batch
+        } as u64;
         (0..self.batch as u64)
             .into_par_iter()
             .map(|i| {
                 let index = step * self.batch as u64 + i;
                 let mut rng =
                     ChaCha8Rng::seed_from_u64(self.seed ^ index.wrapping_mul(0x9e37_79b9_7f4a_7c15));
-                augment::pretraining(&self.scene(index), &mut rng)
+                let sample = match &self.voc {
+                    Some(voc) if i >= rendered => voc.sample(index as usize)?,
+                    _ => self.scene(index),
+                };
+                Ok(augment::pretraining(&sample, &mut rng))
             })
             .collect()
     }
@@ -56,10 +70,11 @@ mod tests {
             seed: 3,
             batch: 2,
             scene_size: 64,
+            voc: None,
         };
-        let (a, b) = (data.batch(5), data.batch(5));
+        let (a, b) = (data.batch(5).unwrap(), data.batch(5).unwrap());
         assert_eq!(a, b);
-        assert_ne!(a, data.batch(6));
+        assert_ne!(a, data.batch(6).unwrap());
         for s in &a {
             let (w, h) = s.image.dimensions();
             for bx in &s.boxes {

@@ -1,0 +1,289 @@
+//! The click segmenter (paper Section III-B): one click becomes the tight
+//! box that trains the detector.
+//!
+//! A square window around the click ([`click_map`]) goes through an
+//! FCN-8s-like network ([`net`]) that sees RGB and the click-distance
+//! channel of Xu et al. 2016 (positive clicks only) and outputs the object's
+//! mask; while the clicked region reaches an inner edge of the window, the
+//! window doubles, so small objects are seen at native resolution and large
+//! ones whole. The paper's rules turn the mask into the box
+//! ([`postprocess`]). [`pretrain`] trains the network on the renderer's
+//! object scenes; [`weights`] reads and writes its file.
+
+pub mod click_map;
+pub mod net;
+pub mod postprocess;
+pub mod pretrain;
+pub mod weights;
+
+pub use net::SegNet;
+pub use postprocess::WindowMask;
+pub use weights::{WeightsError, WeightsInfo};
+
+use crate::geometry::BBox;
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use click_map::Window;
+use image::{imageops, GrayImage, ImageBuffer, Luma, RgbImage};
+use std::collections::HashMap;
+use std::path::Path;
+use std::time::Instant;
+
+/// The shipped weights, `models/segmenter.safetensors` in the source tree
+/// (next to the detector's; the path is fixed at build time, so binaries
+/// built from a checkout find them wherever they are run from).
+pub const DEFAULT_WEIGHTS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/segmenter.safetensors");
+
+/// Why a click could not be segmented.
+#[derive(Debug, thiserror::Error)]
+pub enum SegmentError {
+    /// The click is not on the frame.
+    #[error("click ({x}, {y}) is outside the {width}x{height} frame")]
+    OutsideFrame {
+        /// Click column.
+        x: f64,
+        /// Click row.
+        y: f64,
+        /// Frame width.
+        width: u32,
+        /// Frame height.
+        height: u32,
+    },
+    /// The network failed.
+    #[error("segmentation network: {0}")]
+    Tensor(#[from] candle_core::Error),
+}
+
+/// What one click produced.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SegmentResult {
+    /// The box after the paper's post-processing, in frame coordinates.
+    pub bbox: BBox,
+    /// The selected region's box before the fallback and enlargement rules
+    /// (`None` when the mask was empty).
+    pub region: Option<BBox>,
+    /// The mask of the last window the network saw.
+    pub mask: WindowMask,
+    /// Windows tried (1 unless the object reached the window's edge).
+    pub windows: usize,
+    /// Wall time of the whole click, in milliseconds.
+    pub ms: f64,
+}
+
+/// Copies `tensors` into `varmap`'s variables after checking that the names
+/// and shapes are exactly the variables'; on a mismatch nothing is changed.
+pub fn set_weights(varmap: &VarMap, tensors: &HashMap<String, Tensor>) -> Result<(), String> {
+    let data = varmap.data().lock().expect("VarMap lock poisoned");
+    if let Some(extra) = tensors.keys().find(|k| !data.contains_key(*k)) {
+        return Err(format!("unexpected tensor {extra:?}"));
+    }
+    for (name, var) in data.iter() {
+        match tensors.get(name) {
+            None => return Err(format!("missing tensor {name:?}")),
+            Some(t) if t.shape() != var.shape() => {
+                return Err(format!(
+                    "{name}: shape {:?}, expected {:?}",
+                    t.shape(),
+                    var.shape()
+                ))
+            }
+            Some(_) => {}
+        }
+    }
+    for (name, var) in data.iter() {
+        let t = tensors[name]
+            .to_device(var.device())
+            .and_then(|t| t.to_dtype(var.dtype()));
+        t.and_then(|t| var.set(&t)).map_err(|e| format!("{name}: {e}"))?;
+    }
+    Ok(())
+}
+
+/// The network with its weights, ready for clicks.
+pub struct Segmenter {
+    net: SegNet,
+    device: Device,
+    info: WeightsInfo,
+}
+
+impl Segmenter {
+    /// Loads the weights file at `path` for inference on `device`, refusing a
+    /// corrupt file or one that does not fit this build's network.
+    pub fn load(path: &Path, device: &Device) -> Result<Self, WeightsError> {
+        let (tensors, info) = weights::load(path, device)?;
+        let varmap = VarMap::new();
+        let net = SegNet::new(VarBuilder::from_varmap(&varmap, DType::F32, device)).map_err(|source| {
+            WeightsError::Tensor {
+                path: path.to_path_buf(),
+                source,
+            }
+        })?;
+        set_weights(&varmap, &tensors).map_err(|message| WeightsError::Invalid {
+            path: path.to_path_buf(),
+            message: format!("does not fit the segmentation network: {message}"),
+        })?;
+        Ok(Self::new(net, device.clone(), info))
+    }
+
+    /// A segmenter around an already built network (as training evaluates it).
+    pub fn new(net: SegNet, device: Device, info: WeightsInfo) -> Self {
+        Self { net, device, info }
+    }
+
+    /// What the weights file said about itself.
+    pub fn info(&self) -> &WeightsInfo {
+        &self.info
+    }
+
+    /// The box for a click at `click` (frame coordinates) on `image`.
+    pub fn box_for_click(&self, image: &RgbImage, click: (f64, f64)) -> Result<SegmentResult, SegmentError> {
+        let start = Instant::now();
+        let frame = image.dimensions();
+        if !(0.0..frame.0 as f64).contains(&click.0) || !(0.0..frame.1 as f64).contains(&click.1) {
+            return Err(SegmentError::OutsideFrame {
+                x: click.0,
+                y: click.1,
+                width: frame.0,
+                height: frame.1,
+            });
+        }
+        let mut window = Window::around(click, click_map::initial_side(frame, net::INPUT), frame);
+        let mut windows = 1;
+        loop {
+            let mask = self.mask(image, &window, click)?;
+            let region = postprocess::region_box(&mask, click);
+            match region
+                .filter(|r| window.cuts(r, frame))
+                .and_then(|_| window.grown(click, frame))
+            {
+                Some(bigger) => {
+                    window = bigger;
+                    windows += 1;
+                }
+                None => {
+                    return Ok(SegmentResult {
+                        bbox: postprocess::finish_box(region, click, frame),
+                        region,
+                        mask,
+                        windows,
+                        ms: start.elapsed().as_secs_f64() * 1e3,
+                    })
+                }
+            }
+        }
+    }
+
+    /// The network's mask over `window`, at the window's native resolution:
+    /// the logits bilinearly upsampled, then thresholded at probability 0.5.
+    fn mask(&self, image: &RgbImage, window: &Window, click: (f64, f64)) -> Result<WindowMask, SegmentError> {
+        let patch = click_map::crop_resized(image, window, net::INPUT);
+        let planes = click_map::encode(&patch, window.to_input(click, net::INPUT));
+        let x = Tensor::from_vec(
+            planes,
+            (1, net::IN_CHANNELS, net::INPUT, net::INPUT),
+            &self.device,
+        )?;
+        let logits: Vec<f32> = self.net.forward_t(&x, false)?.flatten_all()?.to_vec1()?;
+        let side = net::OUTPUT as u32;
+        let logits: ImageBuffer<Luma<f32>, Vec<f32>> =
+            ImageBuffer::from_raw(side, side, logits).expect("the network outputs OUTPUT x OUTPUT logits");
+        let up = imageops::resize(&logits, window.w, window.h, imageops::FilterType::Triangle);
+        let mask = GrayImage::from_fn(window.w, window.h, |x, y| {
+            Luma([if up.get_pixel(x, y).0[0] > 0.0 { 255 } else { 0 }])
+        });
+        Ok(WindowMask {
+            origin: (window.x, window.y),
+            mask,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::Rgb;
+
+    fn random_weights(dir: &Path) -> (std::path::PathBuf, HashMap<String, Tensor>) {
+        let varmap = VarMap::new();
+        SegNet::new(VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu)).unwrap();
+        let tensors: HashMap<String, Tensor> = varmap
+            .data()
+            .lock()
+            .unwrap()
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
+            .collect();
+        let path = dir.join("seg.safetensors");
+        let info = WeightsInfo {
+            steps: 3,
+            source: "test".into(),
+        };
+        weights::save(&tensors, &info, &path).unwrap();
+        (path, tensors)
+    }
+
+    #[test]
+    fn weights_round_trip_and_a_click_gives_a_box_in_the_frame() {
+        let dir = tempfile::tempdir().unwrap();
+        let (path, _) = random_weights(dir.path());
+        let seg = Segmenter::load(&path, &Device::Cpu).unwrap();
+        assert_eq!(seg.info().steps, 3);
+        let image = RgbImage::from_fn(300, 200, |x, y| Rgb([(x % 256) as u8, (y % 256) as u8, 90]));
+        let r = seg.box_for_click(&image, (290.0, 100.0)).unwrap();
+        assert!(
+            r.bbox.is_valid() && r.bbox.right() <= 300.0 && r.bbox.bottom() <= 200.0,
+            "{:?}",
+            r.bbox
+        );
+        assert!(r.windows >= 1 && r.ms > 0.0);
+        assert!(matches!(
+            seg.box_for_click(&image, (300.0, 10.0)),
+            Err(SegmentError::OutsideFrame { .. })
+        ));
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names.len(), 1, "no temporary file left: {names:?}");
+    }
+
+    #[test]
+    fn corrupt_or_mismatched_weights_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let (path, tensors) = random_weights(dir.path());
+        let good = std::fs::read(&path).unwrap();
+        let err = |bytes: &[u8]| {
+            std::fs::write(&path, bytes).unwrap();
+            Segmenter::load(&path, &Device::Cpu)
+                .err()
+                .expect("refused")
+                .to_string()
+        };
+        let mut flipped = good.clone();
+        let last = flipped.len() - 3;
+        flipped[last] ^= 0x40;
+        assert!(err(&flipped).contains("CRC-32"), "{}", err(&flipped));
+        assert!(err(&good[..good.len() / 2]).contains("not a safetensors file"));
+
+        // A consistent file with a tensor missing.
+        let mut fewer = tensors.clone();
+        fewer.remove("head.bias");
+        let info = WeightsInfo {
+            steps: 0,
+            source: "test".into(),
+        };
+        weights::save(&fewer, &info, &path).unwrap();
+        let e = Segmenter::load(&path, &Device::Cpu).err().unwrap().to_string();
+        assert!(e.contains("missing tensor \"head.bias\""), "{e}");
+
+        // Plain safetensors without the segmenter's metadata.
+        candle_core::safetensors::save(&tensors, &path).unwrap();
+        let e = Segmenter::load(&path, &Device::Cpu).err().unwrap().to_string();
+        assert!(e.contains("not segmenter weights"), "{e}");
+        let missing = dir.path().join("absent.safetensors");
+        assert!(matches!(
+            Segmenter::load(&missing, &Device::Cpu),
+            Err(WeightsError::Io { .. })
+        ));
+    }
+}

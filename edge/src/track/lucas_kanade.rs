@@ -178,7 +178,8 @@ impl LucasKanade {
         let area = (side * side) as f32;
         let min_eig = (gxx + gyy - ((gxx - gyy).powi(2) + 4.0 * gxy * gxy).sqrt()) / (2.0 * area);
         let det = gxx * gyy - gxy * gxy;
-        if !(min_eig >= self.params.min_eigenvalue) || det <= f32::EPSILON {
+        // NaN (a window sampled from non-finite coordinates) counts as flat.
+        if min_eig.is_nan() || min_eig < self.params.min_eigenvalue || det <= f32::EPSILON {
             return false;
         }
         let mut last_step = Point::default();

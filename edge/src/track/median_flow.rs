@@ -278,7 +278,7 @@ impl MedianFlow {
         let count = p.start.len();
         let fb_median = median_of(&mut p.values, p.fb_error.iter().copied());
         if let Some(limit) = self.params.max_fb_median {
-            if !(fb_median <= limit) {
+            if fb_median.is_nan() || fb_median > limit {
                 return Err(TrackFailure::Unreliable { fb_median });
             }
         }

@@ -1,0 +1,69 @@
+//! `clickbait-edge track --json` on a small folder written here: the
+//! contract's keys, and a target the tracker holds with a single click.
+
+use clickbait_edge::geometry::BBox;
+use clickbait_edge::sequence::SequenceWriter;
+use image::{Rgb, RgbImage};
+use std::process::Command;
+
+/// Smooth texture moved right by `dx` pixels.
+fn frame(dx: f64) -> RgbImage {
+    RgbImage::from_fn(160, 120, |x, y| {
+        let (u, v) = (x as f64 - dx, y as f64);
+        let value = 128.0 + 50.0 * (0.21 * u + 0.13 * v).sin() + 40.0 * (0.17 * v - 0.09 * u + 1.0).sin();
+        Rgb([value as u8; 3])
+    })
+}
+
+#[test]
+fn track_prints_the_contract_json_and_holds_a_moving_target() {
+    let tmp = tempfile::tempdir().unwrap();
+    let frames = 6;
+    let writer = SequenceWriter::create(tmp.path(), frames).unwrap();
+    let mut truth = Vec::new();
+    for i in 0..frames {
+        let dx = 2.0 * i as f64;
+        writer.write_frame(i, &frame(dx)).unwrap();
+        truth.push(Some(BBox::new(50.0 + dx, 40.0, 40.0, 30.0)));
+    }
+    writer.finish(&truth, None).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
+        .args(["track", "--json", "--seq"])
+        .arg(tmp.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mut keys: Vec<&str> = json.as_object().unwrap().keys().map(String::as_str).collect();
+    keys.sort_unstable();
+    assert_eq!(
+        keys,
+        [
+            "clicks",
+            "fps",
+            "frames",
+            "mean_iou",
+            "scored_frames",
+            "success_050",
+            "target_frames"
+        ]
+    );
+    assert_eq!(
+        (json["frames"].as_u64(), json["target_frames"].as_u64()),
+        (Some(6), Some(6))
+    );
+    assert_eq!(
+        (json["clicks"].as_u64(), json["scored_frames"].as_u64()),
+        (Some(1), Some(5))
+    );
+    assert!(json["mean_iou"].as_f64().unwrap() > 0.8, "{json}");
+    assert_eq!(json["success_050"].as_f64(), Some(1.0));
+
+    let refused = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
+        .args(["track", "--init", "click", "--json", "--seq"])
+        .arg(tmp.path())
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("segmenter"));
+}

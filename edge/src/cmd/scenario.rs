@@ -10,7 +10,7 @@
 use anyhow::{bail, Context};
 use clickbait_edge::scenario::objects::{render_object_scene, ObjectKind};
 use clickbait_edge::scenario::preview::{contact_sheet, evenly_spaced, Tile, TRUTH};
-use clickbait_edge::scenario::{Phase, Scenario, ScenarioName, ScenarioSpec, DEFAULT_SEED};
+use clickbait_edge::scenario::{Phase, RenderedFrame, Scenario, ScenarioName, ScenarioSpec, DEFAULT_SEED};
 use image::Rgb;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{json, Value};
@@ -59,6 +59,10 @@ pub struct Args {
     /// Also write `preview.png`, a 4x4 contact sheet of evenly spaced frames.
     #[arg(long)]
     preview: bool,
+    /// Render only the contact sheet's 16 frames of the full timeline and
+    /// write `preview.png` (no sequence folder): a quick look at a scenario.
+    #[arg(long)]
+    preview_only: bool,
     /// Render both scenarios in both phases, with previews.
     #[arg(long, conflicts_with_all = ["name", "phase", "frames"])]
     all: bool,
@@ -68,7 +72,7 @@ pub struct Args {
 }
 
 /// Side of a contact-sheet tile, pixels.
-const TILE: u32 = 180;
+const TILE: u32 = 150;
 
 /// Renders what the arguments ask for and prints the summary.
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -77,7 +81,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for name in ScenarioName::ALL {
             for phase in Phase::ALL {
                 let dir = args.out.join(format!("{}-{}", name.as_str(), phase.as_str()));
-                sequences.push(render(ScenarioSpec::new(name, phase, args.seed), &dir, true, args.json)?);
+                sequences.push(render(
+                    ScenarioSpec::new(name, phase, args.seed),
+                    &dir,
+                    true,
+                    args.json,
+                )?);
             }
         }
         json!({ "sequences": sequences })
@@ -85,13 +94,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         match (args.name, args.phase) {
             (Some(Name::Objects), _) => objects(&args)?,
             (Some(name), Some(phase)) => {
-                let name = if name == Name::CarChaser { ScenarioName::CarChaser } else { ScenarioName::PersonFinder };
-                let phase = if phase == PhaseArg::Train { Phase::Train } else { Phase::Test };
+                let name = if name == Name::CarChaser {
+                    ScenarioName::CarChaser
+                } else {
+                    ScenarioName::PersonFinder
+                };
+                let phase = if phase == PhaseArg::Train {
+                    Phase::Train
+                } else {
+                    Phase::Test
+                };
                 let mut spec = ScenarioSpec::new(name, phase, args.seed);
                 if let Some(frames) = args.frames {
                     spec.frames = frames;
                 }
-                render(spec, &args.out, args.preview, args.json)?
+                if args.preview_only {
+                    preview_only(spec, &args.out)?
+                } else {
+                    render(spec, &args.out, args.preview, args.json)?
+                }
             }
             (Some(_), None) => bail!("--phase train|test is required with a scenario --name"),
             (None, _) => bail!("give --name or --all"),
@@ -116,16 +137,17 @@ fn render(spec: ScenarioSpec, dir: &Path, preview: bool, quiet_text: bool) -> an
             .progress_chars("=> "),
     );
     bar.set_message(label.clone());
-    let picks = if preview { evenly_spaced(spec.frames, 16) } else { Vec::new() };
+    let picks = if preview {
+        evenly_spaced(spec.frames, 16)
+    } else {
+        Vec::new()
+    };
     let tiles = Mutex::new(vec![None; picks.len()]);
     let render_start = Instant::now();
     let truth = scenario
         .write(dir, |i, frame| {
             if let Some(k) = picks.iter().position(|&p| p == i) {
-                let boxes: Vec<_> = frame.truth.iter().map(|b| (*b, TRUTH)).collect();
-                let mut tile = Tile::new(&frame.image, &boxes, format!("#{}", i + 1), TILE);
-                tile.flagged = frame.truth.is_none();
-                tiles.lock().expect("no panics while holding the lock")[k] = Some(tile);
+                tiles.lock().expect("no panics while holding the lock")[k] = Some(preview_tile(i, frame));
             }
             bar.inc(1);
         })
@@ -133,9 +155,16 @@ fn render(spec: ScenarioSpec, dir: &Path, preview: bool, quiet_text: bool) -> an
     bar.finish_and_clear();
     let render_seconds = render_start.elapsed().as_secs_f64();
     if preview {
-        let tiles: Vec<Tile> = tiles.into_inner().expect("no panics while holding the lock").into_iter().flatten().collect();
+        let tiles: Vec<Tile> = tiles
+            .into_inner()
+            .expect("no panics while holding the lock")
+            .into_iter()
+            .flatten()
+            .collect();
         let path = dir.join("preview.png");
-        contact_sheet(&tiles, 4).save(&path).with_context(|| format!("writing {}", path.display()))?;
+        contact_sheet(&tiles, 4)
+            .save(&path)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     let sizes: Vec<f64> = truth.iter().flatten().map(|b| b.w.max(b.h)).collect();
     let min = sizes.iter().copied().fold(f64::INFINITY, f64::min);
@@ -166,6 +195,34 @@ fn render(spec: ScenarioSpec, dir: &Path, preview: bool, quiet_text: bool) -> an
     }))
 }
 
+/// Renders the 16 contact-sheet frames of `spec` and writes `dir/preview.png`.
+fn preview_only(spec: ScenarioSpec, dir: &Path) -> anyhow::Result<Value> {
+    use rayon::prelude::*;
+    let label = format!("{}-{}", spec.name.as_str(), spec.phase.as_str());
+    let scenario = Scenario::new(spec).with_context(|| format!("preparing {label}"))?;
+    let tiles: Vec<Tile> = evenly_spaced(spec.frames, 16)
+        .into_par_iter()
+        .map(|i| preview_tile(i, &scenario.render(i)))
+        .collect();
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let path = dir.join("preview.png");
+    contact_sheet(&tiles, 4)
+        .save(&path)
+        .with_context(|| format!("writing {}", path.display()))?;
+    eprintln!("{label}: preview of {} frames -> {}", spec.frames, path.display());
+    Ok(
+        json!({ "name": spec.name.as_str(), "phase": spec.phase.as_str(), "preview": path.display().to_string() }),
+    )
+}
+
+/// The contact-sheet tile of frame `i`: its ground truth drawn, flagged when absent.
+fn preview_tile(i: usize, frame: &RenderedFrame) -> Tile {
+    let boxes: Vec<_> = frame.truth.iter().map(|b| (*b, TRUTH)).collect();
+    let mut tile = Tile::new(&frame.image, &boxes, format!("#{}", i + 1), TILE);
+    tile.flagged = frame.truth.is_none();
+    tile
+}
+
 /// Writes `DIR/preview.png`: a contact sheet of pretraining scenes with
 /// their boxes coloured by kind.
 fn objects(args: &Args) -> anyhow::Result<Value> {
@@ -182,9 +239,16 @@ fn objects(args: &Args) -> anyhow::Result<Value> {
             .into_par_iter()
             .map(|i| {
                 let scene = render_object_scene(args.seed, i as u64, 360, 360);
-                let boxes: Vec<_> = scene.objects.iter().map(|o| (o.bbox, kind_colour(o.kind))).collect();
+                let boxes: Vec<_> = scene
+                    .objects
+                    .iter()
+                    .map(|o| (o.bbox, kind_colour(o.kind)))
+                    .collect();
                 bar.inc(1);
-                (Tile::new(&scene.image, &boxes, format!("#{}", i + 1), TILE), scene.objects.len())
+                (
+                    Tile::new(&scene.image, &boxes, format!("#{}", i + 1), TILE),
+                    scene.objects.len(),
+                )
             })
             .collect()
     };
@@ -192,12 +256,20 @@ fn objects(args: &Args) -> anyhow::Result<Value> {
     let objects: usize = results.iter().map(|r| r.1).sum();
     let tiles: Vec<Tile> = results.into_iter().map(|r| r.0).collect();
     let path = args.out.join("preview.png");
-    contact_sheet(&tiles, 4).save(&path).with_context(|| format!("writing {}", path.display()))?;
+    contact_sheet(&tiles, 4)
+        .save(&path)
+        .with_context(|| format!("writing {}", path.display()))?;
     let seconds = start.elapsed().as_secs_f64();
     if !args.json {
-        println!("objects: {scenes} scenes, {objects} objects, {:.1} scenes/s -> {}", scenes as f64 / seconds, path.display());
+        println!(
+            "objects: {scenes} scenes, {objects} objects, {:.1} scenes/s -> {}",
+            scenes as f64 / seconds,
+            path.display()
+        );
     }
-    Ok(json!({ "name": "objects", "scenes": scenes, "objects": objects, "seconds": seconds, "dir": args.out.display().to_string() }))
+    Ok(
+        json!({ "name": "objects", "scenes": scenes, "objects": objects, "seconds": seconds, "dir": args.out.display().to_string() }),
+    )
 }
 
 fn kind_colour(kind: ObjectKind) -> Rgb<u8> {

@@ -81,8 +81,16 @@ impl CarLook {
             kind: VehicleKind::Car,
             size: [rng.random_range(4.4..4.8), rng.random_range(1.8..1.9)],
             body,
-            roof: Some(if light { [0.07, 0.07, 0.08] } else { [0.9, 0.9, 0.9] }),
-            stripes: Some(if light { [0.07, 0.07, 0.08] } else { [0.95, 0.95, 0.95] }),
+            roof: Some(if light {
+                [0.07, 0.07, 0.08]
+            } else {
+                [0.9, 0.9, 0.9]
+            }),
+            stripes: Some(if light {
+                [0.07, 0.07, 0.08]
+            } else {
+                [0.95, 0.95, 0.95]
+            }),
             roof_rack: rng.random_bool(0.5),
         }
     }
@@ -91,13 +99,20 @@ impl CarLook {
     /// stripes or no contrasting roof, another size, rack or not).
     pub fn distractor_of(target: &CarLook, rng: &mut impl Rng) -> Self {
         let mut look = Self::random(rng);
-        look.kind = if rng.random_bool(0.8) { VehicleKind::Car } else { VehicleKind::Van };
-        look.size = default_size(look.kind, rng);
-        look.body = target.body.map(|c| (c * rng.random_range(0.85..1.12)).clamp(0.0, 1.0));
-        if rng.random_bool(0.5) {
-            look.roof = target.roof;
+        look.kind = if rng.random_bool(0.8) {
+            VehicleKind::Car
         } else {
-            look.stripes = target.stripes;
+            VehicleKind::Van
+        };
+        look.size = default_size(look.kind, rng);
+        look.body = target
+            .body
+            .map(|c| (c * rng.random_range(0.85..1.12)).clamp(0.0, 1.0));
+        // One of the target's two accents, never both.
+        if rng.random_bool(0.5) {
+            (look.roof, look.stripes) = (target.roof, None);
+        } else {
+            (look.roof, look.stripes) = (None, target.stripes);
         }
         look
     }
@@ -111,7 +126,11 @@ impl CarLook {
             _ => VehicleKind::Bus,
         };
         let body = CAR_PAINTS[rng.random_range(0..CAR_PAINTS.len())].map(|c| c * rng.random_range(0.9..1.08));
-        let accent = if luma(body) > 0.4 { [0.08, 0.08, 0.09] } else { [0.88, 0.88, 0.88] };
+        let accent = if luma(body) > 0.4 {
+            [0.08, 0.08, 0.09]
+        } else {
+            [0.88, 0.88, 0.88]
+        };
         let (roof, stripes) = match rng.random_range(0..10) {
             0 => (Some(accent), None),
             1 => (None, Some(accent)),
@@ -136,29 +155,61 @@ impl CarLook {
         let glass = [0.07, 0.09, 0.11];
         // Lateral curvature: the body's flanks are darker than its spine.
         let curved = move |c: Colour| move |_u: f32, v: f32| shade(c, 1.08 - 0.35 * (v / hw).powi(2));
-        p.fill(|u, v| rounded_box(u, v, [0.0, 0.0], [hl, hw], 0.35 * hw), curved(body), 1.0);
+        p.fill(
+            |u, v| rounded_box(u, v, [0.0, 0.0], [hl, hw], 0.35 * hw),
+            curved(body),
+            1.0,
+        );
         // Mirrors stick out beside the windscreen.
         if self.kind == VehicleKind::Car || self.kind == VehicleKind::Van {
-            let mu = if self.kind == VehicleKind::Car { 0.2 * len } else { 0.33 * len };
-            p.fill(|u, v| ellipse(u, v.abs(), [mu, hw + 0.05], [0.1, 0.12]), |_, _| shade(body, 0.7), 1.0);
+            let mu = if self.kind == VehicleKind::Car {
+                0.2 * len
+            } else {
+                0.33 * len
+            };
+            p.fill(
+                |u, v| ellipse(u, v.abs(), [mu, hw + 0.05], [0.1, 0.12]),
+                |_, _| shade(body, 0.7),
+                1.0,
+            );
         }
         match self.kind {
             VehicleKind::Car => {
                 let screen = (0.26 * len, 0.08 * len);
                 let roof_end = -0.24 * len;
                 p.fill(
-                    |u, v| rounded_box(u, v, [(screen.0 + roof_end) / 2.0 - 0.1, 0.0], [(screen.0 - roof_end) / 2.0 + 0.15, hw - 0.12], 0.25),
+                    |u, v| {
+                        rounded_box(
+                            u,
+                            v,
+                            [(screen.0 + roof_end) / 2.0 - 0.1, 0.0],
+                            [(screen.0 - roof_end) / 2.0 + 0.15, hw - 0.12],
+                            0.25,
+                        )
+                    },
                     |u, _| blend(glass, [0.25, 0.3, 0.35], ((u - screen.1) * 2.0).clamp(0.0, 0.6)),
                     1.0,
                 );
                 let roof = self.roof.unwrap_or(body);
                 p.fill(
-                    |u, v| rounded_box(u, v, [(screen.1 + roof_end) / 2.0 + 0.05, 0.0], [(screen.1 - roof_end) / 2.0 - 0.1, hw - 0.22], 0.2),
+                    |u, v| {
+                        rounded_box(
+                            u,
+                            v,
+                            [(screen.1 + roof_end) / 2.0 + 0.05, 0.0],
+                            [(screen.1 - roof_end) / 2.0 - 0.1, hw - 0.22],
+                            0.2,
+                        )
+                    },
                     curved(roof),
                     1.0,
                 );
                 // Bonnet crease lines.
-                p.fill(|u, v| (v.abs() - 0.35 * hw).abs() - 0.02 + (u - screen.0).min(0.0).abs() * 10.0, |_, _| shade(body, 0.8), 0.6);
+                p.fill(
+                    |u, v| (v.abs() - 0.35 * hw).abs() - 0.02 + (u - screen.0).min(0.0).abs() * 10.0,
+                    |_, _| shade(body, 0.8),
+                    0.6,
+                );
             }
             VehicleKind::Van => {
                 p.fill(
@@ -167,11 +218,23 @@ impl CarLook {
                     1.0,
                 );
                 let roof = self.roof.unwrap_or(shade(body, 1.04));
-                p.fill(|u, v| rounded_box(u, v, [-0.08 * len, 0.0], [0.4 * len, hw - 0.15], 0.15), curved(roof), 1.0);
+                p.fill(
+                    |u, v| rounded_box(u, v, [-0.08 * len, 0.0], [0.4 * len, hw - 0.15], 0.15),
+                    curved(roof),
+                    1.0,
+                );
             }
             VehicleKind::Truck => {
-                p.fill(|u, v| rounded_box(u, v, [0.41 * len, 0.0], [0.03 * len, hw - 0.15], 0.1), |_, _| glass, 1.0);
-                let cargo = if luma(body) > 0.5 { [0.85, 0.85, 0.83] } else { shade(body, 1.2) };
+                p.fill(
+                    |u, v| rounded_box(u, v, [0.41 * len, 0.0], [0.03 * len, hw - 0.15], 0.1),
+                    |_, _| glass,
+                    1.0,
+                );
+                let cargo = if luma(body) > 0.5 {
+                    [0.85, 0.85, 0.83]
+                } else {
+                    shade(body, 1.2)
+                };
                 p.fill(
                     |u, v| rounded_box(u, v, [-0.12 * len, 0.0], [0.37 * len, hw], 0.05),
                     move |u, _| shade(cargo, 0.95 + 0.05 * ((u * 3.0).sin())),
@@ -179,24 +242,48 @@ impl CarLook {
                 );
             }
             VehicleKind::Bus => {
-                p.fill(|u, v| rounded_box(u, v, [0.0, 0.0], [hl - 0.3, hw - 0.2], 0.3), |_, _| shade(body, 1.1), 1.0);
+                p.fill(
+                    |u, v| rounded_box(u, v, [0.0, 0.0], [hl - 0.3, hw - 0.2], 0.3),
+                    |_, _| shade(body, 1.1),
+                    1.0,
+                );
                 for k in 0..3 {
                     let c = [(-0.3 + 0.3 * k as f32) * len, 0.0];
-                    p.fill(|u, v| rounded_box(u, v, c, [0.6, 0.5], 0.1), |_, _| [0.55, 0.56, 0.58], 1.0);
+                    p.fill(
+                        |u, v| rounded_box(u, v, c, [0.6, 0.5], 0.1),
+                        |_, _| [0.55, 0.56, 0.58],
+                        1.0,
+                    );
                 }
             }
         }
         if let Some(stripe) = self.stripes {
-            p.fill(|u, v| (v.abs() - 0.2 * hw).abs() - 0.1 * hw + (u.abs() - hl + 0.1).max(0.0) * 10.0, |_, _| stripe, 0.95);
+            p.fill(
+                |u, v| (v.abs() - 0.2 * hw).abs() - 0.1 * hw + (u.abs() - hl + 0.1).max(0.0) * 10.0,
+                |_, _| stripe,
+                0.95,
+            );
         }
         if self.roof_rack {
             for du in [-0.12 * len, 0.0] {
-                p.fill(|u, v| rounded_box(u, v, [du, 0.0], [0.04, hw - 0.1], 0.02), |_, _| [0.1, 0.1, 0.1], 1.0);
+                p.fill(
+                    |u, v| rounded_box(u, v, [du, 0.0], [0.04, hw - 0.1], 0.02),
+                    |_, _| [0.1, 0.1, 0.1],
+                    1.0,
+                );
             }
         }
         // Head and tail lights at the corners.
-        p.fill(|u, v| rounded_box(u, v.abs(), [hl - 0.06, hw - 0.28], [0.05, 0.18], 0.04), |_, _| [0.95, 0.95, 0.88], 1.0);
-        p.fill(|u, v| rounded_box(u, v.abs(), [-hl + 0.05, hw - 0.25], [0.04, 0.2], 0.03), |_, _| [0.6, 0.05, 0.05], 1.0);
+        p.fill(
+            |u, v| rounded_box(u, v.abs(), [hl - 0.06, hw - 0.28], [0.05, 0.18], 0.04),
+            |_, _| [0.95, 0.95, 0.88],
+            1.0,
+        );
+        p.fill(
+            |u, v| rounded_box(u, v.abs(), [-hl + 0.05, hw - 0.25], [0.04, 0.2], 0.03),
+            |_, _| [0.6, 0.05, 0.05],
+            1.0,
+        );
         p.finish(if self.kind == VehicleKind::Car { 1.5 } else { 2.8 })
     }
 }
@@ -247,7 +334,12 @@ const CLOTHES: [Colour; 12] = [
     [0.75, 0.7, 0.2],
 ];
 
-const HAIR: [Colour; 4] = [[0.08, 0.06, 0.05], [0.3, 0.2, 0.1], [0.55, 0.45, 0.3], [0.6, 0.6, 0.6]];
+const HAIR: [Colour; 4] = [
+    [0.08, 0.06, 0.05],
+    [0.3, 0.2, 0.1],
+    [0.55, 0.45, 0.3],
+    [0.6, 0.6, 0.6],
+];
 
 impl PersonLook {
     /// True for the look only target people have: a cap and a backpack.
@@ -257,8 +349,12 @@ impl PersonLook {
 
     /// The target person: a bright jacket, a cap and a backpack.
     pub fn target(rng: &mut impl Rng) -> Self {
-        let shirt = [[0.85, 0.12, 0.1], [0.95, 0.55, 0.05], [0.1, 0.5, 0.85], [0.9, 0.85, 0.15]]
-            [rng.random_range(0..4)];
+        let shirt = [
+            [0.85, 0.12, 0.1],
+            [0.95, 0.55, 0.05],
+            [0.1, 0.5, 0.85],
+            [0.9, 0.85, 0.15],
+        ][rng.random_range(0..4)];
         Self {
             shirt,
             trousers: [0.12, 0.14, 0.2],
@@ -272,11 +368,13 @@ impl PersonLook {
     /// A person dressed like the target with one accessory missing or changed.
     pub fn distractor_of(target: &PersonLook, rng: &mut impl Rng) -> Self {
         let mut look = Self::random(rng);
-        look.shirt = target.shirt.map(|c| (c * rng.random_range(0.85..1.1)).clamp(0.0, 1.0));
+        look.shirt = target
+            .shirt
+            .map(|c| (c * rng.random_range(0.85..1.1)).clamp(0.0, 1.0));
         if rng.random_bool(0.5) {
-            look.cap = target.cap;
+            (look.cap, look.backpack) = (target.cap, None);
         } else {
-            look.backpack = target.backpack;
+            (look.cap, look.backpack) = (None, target.backpack);
         }
         look
     }
@@ -308,20 +406,55 @@ impl PersonLook {
         for (side, phase) in [(-1.0f32, 1.0f32), (1.0, -1.0)] {
             let foot = swing * phase;
             let c = [foot / 2.0, side * 0.09];
-            p.fill(|u, v| ellipse(u, v, c, [0.08 + foot.abs() / 2.0, 0.065]), |_, _| self.trousers, 1.0);
-            p.fill(|u, v| ellipse(u, v, [foot + 0.04 * foot.signum(), side * 0.09], [0.07, 0.05]), |_, _| [0.1, 0.09, 0.08], 1.0);
+            p.fill(
+                |u, v| ellipse(u, v, c, [0.08 + foot.abs() / 2.0, 0.065]),
+                |_, _| self.trousers,
+                1.0,
+            );
+            p.fill(
+                |u, v| ellipse(u, v, [foot + 0.04 * foot.signum(), side * 0.09], [0.07, 0.05]),
+                |_, _| [0.1, 0.09, 0.08],
+                1.0,
+            );
             let hand = -foot * 0.7;
-            p.fill(|u, v| ellipse(u, v, [hand / 2.0, side * (hs + 0.02)], [0.06 + hand.abs() / 2.0, 0.05]), |_, _| shade(self.shirt, 0.85), 1.0);
+            p.fill(
+                |u, v| {
+                    ellipse(
+                        u,
+                        v,
+                        [hand / 2.0, side * (hs + 0.02)],
+                        [0.06 + hand.abs() / 2.0, 0.05],
+                    )
+                },
+                |_, _| shade(self.shirt, 0.85),
+                1.0,
+            );
         }
         let shirt = self.shirt;
-        p.fill(|u, v| ellipse(u, v, [0.0, 0.0], [0.13, hs]), move |u, _| shade(shirt, 1.0 + u * 1.2), 1.0);
+        p.fill(
+            |u, v| ellipse(u, v, [0.0, 0.0], [0.13, hs]),
+            move |u, _| shade(shirt, 1.0 + u * 1.2),
+            1.0,
+        );
         if let Some(pack) = self.backpack {
-            p.fill(|u, v| rounded_box(u, v, [-0.13, 0.0], [0.08, 0.14], 0.04), |_, _| pack, 1.0);
+            p.fill(
+                |u, v| rounded_box(u, v, [-0.13, 0.0], [0.08, 0.14], 0.04),
+                |_, _| pack,
+                1.0,
+            );
         }
-        p.fill(|u, v| ellipse(u, v, [0.02, 0.0], [0.11, 0.095]), |_, _| self.hair, 1.0);
+        p.fill(
+            |u, v| ellipse(u, v, [0.02, 0.0], [0.11, 0.095]),
+            |_, _| self.hair,
+            1.0,
+        );
         if let Some(cap) = self.cap {
             p.fill(|u, v| ellipse(u, v, [0.02, 0.0], [0.1, 0.09]), |_, _| cap, 1.0);
-            p.fill(|u, v| ellipse(u, v, [0.12, 0.0], [0.06, 0.08]), |_, _| shade(cap, 0.8), 1.0);
+            p.fill(
+                |u, v| ellipse(u, v, [0.12, 0.0], [0.06, 0.08]),
+                |_, _| shade(cap, 0.8),
+                1.0,
+            );
         }
         p.finish(1.7)
     }
@@ -363,9 +496,27 @@ pub fn bridge_sprite(length: f32, width: f32) -> Sprite {
         },
         1.0,
     );
-    p.fill(|u, v| v.abs() - 0.08 + if u.rem_euclid(9.0) < 4.5 { 0.0 } else { 1.0 }, |_, _| [0.85, 0.85, 0.8], 1.0);
-    p.fill(|_, v| (v.abs() - (hw - 1.0)).abs() - 0.07, |_, _| [0.85, 0.85, 0.8], 1.0);
-    p.fill(|_, v| (v.abs() - (hw - 0.25)).abs() - 0.25, |_, v| if v > 0.0 { [0.72, 0.71, 0.68] } else { [0.58, 0.57, 0.55] }, 1.0);
+    p.fill(
+        |u, v| v.abs() - 0.08 + if u.rem_euclid(9.0) < 4.5 { 0.0 } else { 1.0 },
+        |_, _| [0.85, 0.85, 0.8],
+        1.0,
+    );
+    p.fill(
+        |_, v| (v.abs() - (hw - 1.0)).abs() - 0.07,
+        |_, _| [0.85, 0.85, 0.8],
+        1.0,
+    );
+    p.fill(
+        |_, v| (v.abs() - (hw - 0.25)).abs() - 0.25,
+        |_, v| {
+            if v > 0.0 {
+                [0.72, 0.71, 0.68]
+            } else {
+                [0.58, 0.57, 0.55]
+            }
+        },
+        1.0,
+    );
     p.finish(6.0)
 }
 
@@ -373,7 +524,11 @@ pub fn bridge_sprite(length: f32, width: f32) -> Sprite {
 pub fn awning_sprite(rng: &mut impl Rng, size: [f32; 2]) -> Sprite {
     let mut p = Painter::new([size[0] + 0.2, size[1] + 0.2], 16.0);
     let a = CLOTHES[rng.random_range(0..CLOTHES.len())];
-    let b = if rng.random_bool(0.5) { [0.92, 0.92, 0.9] } else { a };
+    let b = if rng.random_bool(0.5) {
+        [0.92, 0.92, 0.9]
+    } else {
+        a
+    };
     let half = [size[0] / 2.0, size[1] / 2.0];
     p.fill(
         |u, v| rounded_box(u, v, [0.0, 0.0], half, 0.05),
@@ -391,7 +546,11 @@ pub fn boat_sprite(rng: &mut impl Rng) -> Sprite {
     let len: f32 = rng.random_range(4.0..12.0);
     let wid = len * rng.random_range(0.3..0.4);
     let mut p = Painter::new([len + 0.3, wid + 0.3], 24.0);
-    let hull = if rng.random_bool(0.6) { [0.9, 0.9, 0.9] } else { CLOTHES[rng.random_range(0..CLOTHES.len())] };
+    let hull = if rng.random_bool(0.6) {
+        [0.9, 0.9, 0.9]
+    } else {
+        CLOTHES[rng.random_range(0..CLOTHES.len())]
+    };
     let (hl, hw) = (len / 2.0, wid / 2.0);
     // The hull narrows towards the bow (+u).
     let hull_sdf = move |u: f32, v: f32| {
@@ -402,8 +561,24 @@ pub fn boat_sprite(rng: &mut impl Rng) -> Sprite {
     p.fill(move |u, v| hull_sdf(u, v) + 0.15, |_, _| [0.55, 0.42, 0.3], 1.0);
     if rng.random_bool(0.7) {
         let cabin = rng.random_range(0.2..0.35) * len;
-        p.fill(|u, v| rounded_box(u, v, [-0.05 * len, 0.0], [cabin / 2.0, 0.6 * hw], 0.2), |_, _| [0.92, 0.92, 0.92], 1.0);
-        p.fill(|u, v| rounded_box(u, v, [-0.05 * len + cabin / 2.0 - 0.1, 0.0], [0.12, 0.55 * hw], 0.05), |_, _| [0.1, 0.12, 0.15], 1.0);
+        p.fill(
+            |u, v| rounded_box(u, v, [-0.05 * len, 0.0], [cabin / 2.0, 0.6 * hw], 0.2),
+            |_, _| [0.92, 0.92, 0.92],
+            1.0,
+        );
+        p.fill(
+            |u, v| {
+                rounded_box(
+                    u,
+                    v,
+                    [-0.05 * len + cabin / 2.0 - 0.1, 0.0],
+                    [0.12, 0.55 * hw],
+                    0.05,
+                )
+            },
+            |_, _| [0.1, 0.12, 0.15],
+            1.0,
+        );
     }
     p.finish(1.2)
 }
@@ -411,7 +586,7 @@ pub fn boat_sprite(rng: &mut impl Rng) -> Sprite {
 /// A four-legged animal (cow, horse, sheep or dog) seen from above.
 pub fn animal_sprite(rng: &mut impl Rng) -> Sprite {
     let (len, wid, coat, patches) = match rng.random_range(0..4) {
-        0 => (2.2, 0.8, [0.1, 0.08, 0.07], true),  // cow
+        0 => (2.2, 0.8, [0.1, 0.08, 0.07], true),   // cow
         1 => (2.3, 0.65, [0.4, 0.25, 0.15], false), // horse
         2 => (1.2, 0.7, [0.88, 0.86, 0.8], false),  // sheep
         _ => (0.8, 0.3, [0.6, 0.45, 0.25], false),  // dog
@@ -419,10 +594,22 @@ pub fn animal_sprite(rng: &mut impl Rng) -> Sprite {
     let mut p = Painter::new([len + 0.4, wid + 0.3], 40.0);
     let (hl, hw) = (len as f32 / 2.0, wid as f32 / 2.0);
     let seed: u32 = rng.random();
-    p.fill(|u, v| ellipse(u, v, [-0.05 * hl, 0.0], [0.78 * hl, hw]), move |u, v| {
-        if patches && fbm(seed, u * 2.0, v * 2.0, 2) > 0.55 { [0.92, 0.9, 0.88] } else { shade(coat, 1.0 + 0.2 * (1.0 - (v / hw).abs())) }
-    }, 1.0);
-    p.fill(|u, v| ellipse(u, v, [0.8 * hl, 0.0], [0.2 * hl, 0.45 * hw]), move |_, _| shade(coat, 0.9), 1.0);
+    p.fill(
+        |u, v| ellipse(u, v, [-0.05 * hl, 0.0], [0.78 * hl, hw]),
+        move |u, v| {
+            if patches && fbm(seed, u * 2.0, v * 2.0, 2) > 0.55 {
+                [0.92, 0.9, 0.88]
+            } else {
+                shade(coat, 1.0 + 0.2 * (1.0 - (v / hw).abs()))
+            }
+        },
+        1.0,
+    );
+    p.fill(
+        |u, v| ellipse(u, v, [0.8 * hl, 0.0], [0.2 * hl, 0.45 * hw]),
+        move |_, _| shade(coat, 0.9),
+        1.0,
+    );
     p.finish(wid * 1.5)
 }
 
@@ -433,8 +620,14 @@ pub fn container_sprite(rng: &mut impl Rng) -> Sprite {
     } else {
         ([rng.random_range(0.8..2.0), rng.random_range(0.8..1.5)], 0.15)
     };
-    let colour = [[0.6, 0.15, 0.1], [0.1, 0.3, 0.55], [0.2, 0.45, 0.25], [0.7, 0.55, 0.2], [0.55, 0.4, 0.25], [0.8, 0.8, 0.78]]
-        [rng.random_range(0..6)];
+    let colour = [
+        [0.6, 0.15, 0.1],
+        [0.1, 0.3, 0.55],
+        [0.2, 0.45, 0.25],
+        [0.7, 0.55, 0.2],
+        [0.55, 0.4, 0.25],
+        [0.8, 0.8, 0.78],
+    ][rng.random_range(0..6)];
     let mut p = Painter::new([size[0] + 0.2, size[1] + 0.2], 24.0);
     p.fill(
         |u, v| rounded_box(u, v, [0.0, 0.0], [size[0] / 2.0, size[1] / 2.0], 0.03),
@@ -446,8 +639,13 @@ pub fn container_sprite(rng: &mut impl Rng) -> Sprite {
 
 /// A building roof (gabled or flat with plant), `size` metres, lit from `sun`.
 pub fn building_sprite(rng: &mut impl Rng, size: [f32; 2], sun: [f32; 2], heading: f32) -> Sprite {
-    let roof = [[0.55, 0.25, 0.17], [0.35, 0.36, 0.38], [0.22, 0.22, 0.24], [0.45, 0.33, 0.24], [0.7, 0.7, 0.68]]
-        [rng.random_range(0..5)];
+    let roof = [
+        [0.55, 0.25, 0.17],
+        [0.35, 0.36, 0.38],
+        [0.22, 0.22, 0.24],
+        [0.45, 0.33, 0.24],
+        [0.7, 0.7, 0.68],
+    ][rng.random_range(0..5)];
     let gabled = rng.random_bool(0.6);
     let mut p = Painter::new([size[0] + 0.3, size[1] + 0.3], 10.0);
     // The sun in the sprite's frame, to light the two roof slopes.
@@ -460,8 +658,16 @@ pub fn building_sprite(rng: &mut impl Rng, size: [f32; 2], sun: [f32; 2], headin
         move |u, v| {
             let grain = 0.9 + 0.2 * value(seed, u * 2.0, v * 2.0);
             if gabled {
-                let slope = if v > 0.0 { 1.0 + 0.25 * sun_v } else { 1.0 - 0.25 * sun_v };
-                let tiles = if (v * 3.0).rem_euclid(1.0) < 0.15 { 0.9 } else { 1.0 };
+                let slope = if v > 0.0 {
+                    1.0 + 0.25 * sun_v
+                } else {
+                    1.0 - 0.25 * sun_v
+                };
+                let tiles = if (v * 3.0).rem_euclid(1.0) < 0.15 {
+                    0.9
+                } else {
+                    1.0
+                };
                 shade(roof, slope * grain * tiles)
             } else {
                 shade(roof, grain)
@@ -471,8 +677,15 @@ pub fn building_sprite(rng: &mut impl Rng, size: [f32; 2], sun: [f32; 2], headin
     );
     if !gabled {
         for _ in 0..rng.random_range(1..4) {
-            let c = [rng.random_range(-0.3..0.3) * size[0], rng.random_range(-0.3..0.3) * size[1]];
-            p.fill(|u, v| rounded_box(u, v, c, [0.8, 0.6], 0.05), |_, _| [0.6, 0.6, 0.62], 1.0);
+            let c = [
+                rng.random_range(-0.3..0.3) * size[0],
+                rng.random_range(-0.3..0.3) * size[1],
+            ];
+            p.fill(
+                |u, v| rounded_box(u, v, c, [0.8, 0.6], 0.05),
+                |_, _| [0.6, 0.6, 0.62],
+                1.0,
+            );
         }
     }
     p.finish(rng.random_range(4.0..9.0))
@@ -503,6 +716,10 @@ mod tests {
         let look = CarLook::target(&mut rng);
         let s = look.sprite();
         let area = look.size[0] * look.size[1];
-        assert!(s.area > 0.85 * area && s.area < 1.1 * area, "{} vs {area}", s.area);
+        assert!(
+            s.area > 0.85 * area && s.area < 1.1 * area,
+            "{} vs {area}",
+            s.area
+        );
     }
 }

@@ -47,7 +47,10 @@ impl Camera {
         let z_axis = [-st * y_flat[0], -st * y_flat[1], ct];
         // The optical axis meets the ground `altitude * tan(tilt)` ahead of the drone.
         let ahead = pose.altitude * pose.tilt.tan();
-        let centre = [pose.look_at[0] + ahead * y_flat[0], pose.look_at[1] + ahead * y_flat[1]];
+        let centre = [
+            pose.look_at[0] + ahead * y_flat[0],
+            pose.look_at[1] + ahead * y_flat[1],
+        ];
         let k = [
             [focal, 0.0, width as f64 / 2.0],
             [0.0, focal, height as f64 / 2.0],
@@ -55,7 +58,11 @@ impl Camera {
         ];
         let r = [x_axis, y_axis, z_axis];
         // A ground point (X, Y, 0) relative to the drone at height h (z down) is (X - cx, Y - cy, h).
-        let m = [[1.0, 0.0, -centre[0]], [0.0, 1.0, -centre[1]], [0.0, 0.0, pose.altitude]];
+        let m = [
+            [1.0, 0.0, -centre[0]],
+            [0.0, 1.0, -centre[1]],
+            [0.0, 0.0, pose.altitude],
+        ];
         let to_image = mul(&mul(&k, &r), &m);
         Self {
             to_ground: inverse(&to_image),
@@ -108,7 +115,12 @@ pub fn mul(a: &Mat3, b: &Mat3) -> Mat3 {
 /// The projective image of `x, y` under `h`, `None` at or behind infinity.
 pub fn apply(h: &Mat3, x: f64, y: f64) -> Option<(f64, f64)> {
     let w = h[2][0] * x + h[2][1] * y + h[2][2];
-    (w > 1e-12).then(|| ((h[0][0] * x + h[0][1] * y + h[0][2]) / w, (h[1][0] * x + h[1][1] * y + h[1][2]) / w))
+    (w > 1e-12).then(|| {
+        (
+            (h[0][0] * x + h[0][1] * y + h[0][2]) / w,
+            (h[1][0] * x + h[1][1] * y + h[1][2]) / w,
+        )
+    })
 }
 
 fn det(m: &Mat3) -> f64 {

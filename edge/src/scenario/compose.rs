@@ -61,12 +61,20 @@ impl Canvas {
             let footprint = mid.map_or(1e6, |(x, y)| tpm / cam.pixels_per_metre(x, y)) as f32;
             let lod = world.terrain.lod(footprint);
             let grain = (0.14 * (1.0 - footprint)).max(0.0);
-            let mut p = [g[0][0] * 0.5 + g[0][1] * vc + g[0][2], g[1][0] * 0.5 + g[1][1] * vc + g[1][2], g[2][0] * 0.5 + g[2][1] * vc + g[2][2]];
+            let mut p = [
+                g[0][0] * 0.5 + g[0][1] * vc + g[0][2],
+                g[1][0] * 0.5 + g[1][1] * vc + g[1][2],
+                g[2][0] * 0.5 + g[2][1] * vc + g[2][2],
+            ];
             for px in row.iter_mut() {
                 let (x, y) = (p[0] / p[2], p[1] / p[2]);
                 let (tx, ty) = ((x * tpm) as f32, (y * tpm) as f32);
                 let t = world.terrain.sample(tx, ty, lod);
-                let k = if grain > 0.0 { 1.0 + grain * (value(grain_seed, tx * 2.5, ty * 2.5) - 0.5) } else { 1.0 };
+                let k = if grain > 0.0 {
+                    1.0 + grain * (value(grain_seed, tx * 2.5, ty * 2.5) - 0.5)
+                } else {
+                    1.0
+                };
                 *px = [t[0] * k, t[1] * k, t[2] * k];
                 p = [p[0] + g[0][0], p[1] + g[1][0], p[2] + g[2][0]];
             }
@@ -83,7 +91,9 @@ impl Canvas {
         let lod = sprite.texture.lod(footprint);
         for v in bounds.1..bounds.3 {
             for u in bounds.0..bounds.2 {
-                let Some((tx, ty)) = apply(&to_texel, u as f64 + 0.5, v as f64 + 0.5) else { continue };
+                let Some((tx, ty)) = apply(&to_texel, u as f64 + 0.5, v as f64 + 0.5) else {
+                    continue;
+                };
                 let s = sprite.texture.sample(tx as f32, ty as f32, lod);
                 if s[3] <= 0.0 {
                     continue;
@@ -103,7 +113,15 @@ impl Canvas {
     /// Darkens the ground and whatever is already drawn under `sprite`'s
     /// shadow: its silhouette swept away from the sun (`sun`, a unit ground
     /// vector towards it) over `reach` metres per metre of sprite height.
-    pub fn shadow(&mut self, cam: &Camera, sprite: &Sprite, at: Placement, sun: [f32; 2], reach: f32, strength: f32) {
+    pub fn shadow(
+        &mut self,
+        cam: &Camera,
+        sprite: &Sprite,
+        at: Placement,
+        sun: [f32; 2],
+        reach: f32,
+        strength: f32,
+    ) {
         let length = (sprite.height * reach) as f64;
         let cast = [-sun[0] as f64 * length, -sun[1] as f64 * length];
         let Some((to_texel, footprint, bounds)) = self.sprite_mapping(cam, sprite, at, cast) else {
@@ -113,17 +131,26 @@ impl Canvas {
         // it and `length` metres towards the sun is inside the silhouette.
         let (s, c) = at.heading.sin_cos();
         let tpm = sprite.texels_per_metre as f64;
-        let step = [-(c * cast[0] + s * cast[1]) * tpm, -(-s * cast[0] + c * cast[1]) * tpm];
+        let step = [
+            -(c * cast[0] + s * cast[1]) * tpm,
+            -(-s * cast[0] + c * cast[1]) * tpm,
+        ];
         let taps = ((step[0].hypot(step[1]) / (3.0 * footprint.max(1.0) as f64)).ceil() as usize).clamp(2, 6);
-        let level = sprite.texture.level_for(footprint.max(1.0) * 2.0 + sprite.texels_per_metre * 0.15);
+        let level = sprite
+            .texture
+            .level_for(footprint.max(1.0) * 2.0 + sprite.texels_per_metre * 0.15);
         let w = self.width as usize;
         for v in bounds.1..bounds.3 {
             for u in bounds.0..bounds.2 {
-                let Some((tx, ty)) = apply(&to_texel, u as f64 + 0.5, v as f64 + 0.5) else { continue };
+                let Some((tx, ty)) = apply(&to_texel, u as f64 + 0.5, v as f64 + 0.5) else {
+                    continue;
+                };
                 let mut alpha = 0.0f32;
                 for k in 0..taps {
                     let f = k as f64 / (taps - 1) as f64;
-                    let a = sprite.texture.alpha(level, (tx + step[0] * f) as f32, (ty + step[1] * f) as f32);
+                    let a = sprite
+                        .texture
+                        .alpha(level, (tx + step[0] * f) as f32, (ty + step[1] * f) as f32);
                     alpha = alpha.max(a);
                 }
                 if alpha > 0.0 {
@@ -142,11 +169,15 @@ impl Canvas {
             return;
         };
         // Shadows have soft edges: read a blurrier level than the footprint asks.
-        let level = silhouette.texture.level_for(footprint.max(1.0) * 1.5 + silhouette.texels_per_metre * 0.15);
+        let level = silhouette
+            .texture
+            .level_for(footprint.max(1.0) * 1.5 + silhouette.texels_per_metre * 0.15);
         let w = self.width as usize;
         for v in bounds.1..bounds.3 {
             for u in bounds.0..bounds.2 {
-                let Some((tx, ty)) = apply(&to_texel, u as f64 + 0.5, v as f64 + 0.5) else { continue };
+                let Some((tx, ty)) = apply(&to_texel, u as f64 + 0.5, v as f64 + 0.5) else {
+                    continue;
+                };
                 let alpha = silhouette.texture.alpha(level, tx as f32, ty as f32);
                 if alpha > 0.0 {
                     let k = 1.0 - strength * alpha;
@@ -161,7 +192,13 @@ impl Canvas {
     /// (texels per pixel) and the pixel rectangle `x0, y0, x1, y1` it covers
     /// (grown to include the sprite shifted by `extra` metres), or `None`
     /// when it is off-screen or too small to matter.
-    fn sprite_mapping(&self, cam: &Camera, sprite: &Sprite, at: Placement, extra: [f64; 2]) -> Option<(Mat3, f32, (usize, usize, usize, usize))> {
+    fn sprite_mapping(
+        &self,
+        cam: &Camera,
+        sprite: &Sprite,
+        at: Placement,
+        extra: [f64; 2],
+    ) -> Option<(Mat3, f32, (usize, usize, usize, usize))> {
         let ppm = cam.pixels_per_metre(at.position[0], at.position[1]);
         let (s, c) = at.heading.sin_cos();
         let (hu, hv) = (sprite.extent[0] as f64 / 2.0, sprite.extent[1] as f64 / 2.0);
@@ -191,7 +228,11 @@ impl Canvas {
             [0.0, 0.0, 1.0],
         ];
         let footprint = (tpm / ppm) as f32;
-        Some((mul(&to_sprite, cam.to_ground()), footprint, (x0 as usize, y0 as usize, x1 as usize, y1 as usize)))
+        Some((
+            mul(&to_sprite, cam.to_ground()),
+            footprint,
+            (x0 as usize, y0 as usize, x1 as usize, y1 as usize),
+        ))
     }
 
     /// The box of the pixels labelled `label` and their count.
@@ -204,6 +245,11 @@ impl Canvas {
             b = [b[0].min(x), b[1].min(y), b[2].max(x + 1), b[3].max(y + 1)];
             count += 1;
         }
-        (count > 0).then(|| (BBox::from_corners(b[0] as f64, b[1] as f64, b[2] as f64, b[3] as f64), count))
+        (count > 0).then(|| {
+            (
+                BBox::from_corners(b[0] as f64, b[1] as f64, b[2] as f64, b[3] as f64),
+                count,
+            )
+        })
     }
 }

@@ -69,7 +69,12 @@ pub fn develop(canvas: &Canvas, cam: &Camera, e: &Exposure) -> RgbImage {
         .map(|k| {
             let (u, v) = ((k % gw * CELL) as f64, (k / gw * CELL) as f64);
             apply(cam.to_ground(), u, v).map_or(1.0, |(x, y)| {
-                let c = fbm(e.cloud_seed, (x as f32 + e.cloud_drift[0]) / 90.0, (y as f32 + e.cloud_drift[1]) / 90.0, 3);
+                let c = fbm(
+                    e.cloud_seed,
+                    (x as f32 + e.cloud_drift[0]) / 90.0,
+                    (y as f32 + e.cloud_drift[1]) / 90.0,
+                    3,
+                );
                 let cover = ((c - 0.5) / 0.12).clamp(0.0, 1.0);
                 1.0 - e.clouds * cover * cover * (3.0 - 2.0 * cover)
             })
@@ -96,7 +101,8 @@ pub fn develop(canvas: &Canvas, cam: &Camera, e: &Exposure) -> RgbImage {
         let (xi, yi) = (x as i32, y as i32);
         // One hash per pixel, split into four uniform bytes: two for the
         // luminance noise (their sum is near-Gaussian), one per chroma channel.
-        let bits = (lattice(e.noise_seed, xi, yi) * 16_777_216.0) as u32 ^ (lattice(e.noise_seed ^ 0xa5a5, yi, xi) * 256.0) as u32 * 0x0100_0000;
+        let bits = (lattice(e.noise_seed, xi, yi) * 16_777_216.0) as u32
+            ^ (lattice(e.noise_seed ^ 0xa5a5, yi, xi) * 256.0) as u32 * 0x0100_0000;
         let byte = |k: u32| ((bits >> (8 * k)) & 0xff) as f32 * (1.0 / 255.0);
         let luma_noise = (byte(0) + byte(1) - 1.0) * sigma;
         let p = canvas.rgb[i];

@@ -177,7 +177,11 @@ pub struct Scenario {
 impl Scenario {
     /// Generates the world and plans the timeline.
     pub fn new(spec: ScenarioSpec) -> Result<Self, ScenarioError> {
-        if spec.frames == 0 || spec.width < 16 || spec.height < 16 || !(spec.detail > 0.0 && spec.detail <= 4.0) {
+        if spec.frames == 0
+            || spec.width < 16
+            || spec.height < 16
+            || !(spec.detail > 0.0 && spec.detail <= 4.0)
+        {
             return Err(ScenarioError::Invalid(format!(
                 "{} frames of {}x{} at detail {} (need frames > 0, sides >= 16, detail in (0, 4])",
                 spec.frames, spec.width, spec.height, spec.detail
@@ -189,9 +193,14 @@ impl Scenario {
         let world_seed = noise::mix(&[spec.seed, spec.name as u64, spec.phase as u64, 0x3021d]);
         let mut world = World::generate(style, world_seed);
         let plan_seed = noise::mix(&[spec.seed, spec.phase as u64]);
-        let plan = Plan::build(spec.name, &recipe, plan_seed, spec.frames, &mut world);
+        let plan = Plan::build(spec.name, &recipe, plan_seed, spec.seed, spec.frames, &mut world);
         world.cast_shadows();
-        Ok(Self { spec, recipe, world, plan })
+        Ok(Self {
+            spec,
+            recipe,
+            world,
+            plan,
+        })
     }
 
     /// What it renders.
@@ -231,11 +240,21 @@ impl Scenario {
         let style = &world.style;
         canvas.terrain(world, &cam, noise::noise_seed(&[self.spec.seed, 0x6a1]));
         let view = ground_view(&cam);
-        let visible = |p: [f64; 2], r: f64| p[0] > view[0] - r && p[0] < view[2] + r && p[1] > view[1] - r && p[1] < view[3] + r;
+        let visible = |p: [f64; 2], r: f64| {
+            p[0] > view[0] - r && p[0] < view[2] + r && p[1] > view[1] - r && p[1] < view[3] + r
+        };
         let reach = style.shadow;
         for above in [false, true] {
-            let props: Vec<_> = world.props.iter().filter(|p| p.above == above && visible(p.position, 40.0)).collect();
-            let actors: Vec<_> = if above { Vec::new() } else { self.plan.others.iter().chain([&self.plan.target]).collect() };
+            let props: Vec<_> = world
+                .props
+                .iter()
+                .filter(|p| p.above == above && visible(p.position, 40.0))
+                .collect();
+            let actors: Vec<_> = if above {
+                Vec::new()
+            } else {
+                self.plan.others.iter().chain([&self.plan.target]).collect()
+            };
             let at = |p: [f64; 2], heading: f64| Placement { position: p, heading };
             for p in &props {
                 if let Some(shadow) = p.shadow {
@@ -245,17 +264,34 @@ impl Scenario {
             for a in &actors {
                 let pose = a.poses[index];
                 if visible(pose.position, 20.0) {
-                    canvas.shadow(&cam, &world.sprites[a.sprite(index)], at(pose.position, pose.heading), style.sun, reach, 0.5);
+                    canvas.shadow(
+                        &cam,
+                        &world.sprites[a.sprite(index)],
+                        at(pose.position, pose.heading),
+                        style.sun,
+                        reach,
+                        0.5,
+                    );
                 }
             }
             for p in &props {
-                canvas.draw(&cam, &world.sprites[p.sprite], at(p.position, p.heading), above.then_some(0));
+                canvas.draw(
+                    &cam,
+                    &world.sprites[p.sprite],
+                    at(p.position, p.heading),
+                    above.then_some(0),
+                );
             }
             for (k, a) in actors.iter().enumerate() {
                 let pose = a.poses[index];
                 let is_target = k + 1 == actors.len();
                 if visible(pose.position, 20.0) {
-                    canvas.draw(&cam, &world.sprites[a.sprite(index)], at(pose.position, pose.heading), is_target.then_some(1));
+                    canvas.draw(
+                        &cam,
+                        &world.sprites[a.sprite(index)],
+                        at(pose.position, pose.heading),
+                        is_target.then_some(1),
+                    );
                 }
             }
         }
@@ -299,7 +335,8 @@ impl Scenario {
         dir: &Path,
         on_frame: impl Fn(usize, &RenderedFrame) + Sync,
     ) -> Result<Vec<Option<BBox>>, ScenarioError> {
-        let writer = SequenceWriter::create(dir, self.spec.frames)?.with_jpeg_quality(self.recipe.jpeg_quality);
+        let writer =
+            SequenceWriter::create(dir, self.spec.frames)?.with_jpeg_quality(self.recipe.jpeg_quality);
         let truth = (0..self.spec.frames)
             .into_par_iter()
             .map(|i| {

@@ -19,7 +19,9 @@ pub fn hash64(mut x: u64) -> u64 {
 
 /// One seed from an ordered list of parts.
 pub fn mix(parts: &[u64]) -> u64 {
-    parts.iter().fold(0x5eed_c11c_ba17_u64, |acc, &p| hash64(acc ^ hash64(p)))
+    parts
+        .iter()
+        .fold(0x5eed_c11c_ba17_u64, |acc, &p| hash64(acc ^ hash64(p)))
 }
 
 /// A generator for one purpose, seeded from `parts`.

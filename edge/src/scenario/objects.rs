@@ -7,7 +7,9 @@
 //! [`PersonLook::random`], which never produce a target's signature look,
 //! so no scenario's target instance appears here.
 
-use super::actors::{animal_sprite, boat_sprite, building_sprite, canopy_sprite, container_sprite, CarLook, PersonLook};
+use super::actors::{
+    animal_sprite, boat_sprite, building_sprite, canopy_sprite, container_sprite, CarLook, PersonLook,
+};
 use super::camera::{Camera, CameraPose, FIELD_OF_VIEW_DEG};
 use super::compose::{Canvas, Placement};
 use super::effects::{develop, Exposure};
@@ -80,7 +82,11 @@ pub fn render_object_scene(seed: u64, index: u64, width: u32, height: u32) -> Ob
         parked: r.random_range(0.2..0.9),
         sun: [sun_angle.cos(), sun_angle.sin()],
         shadow: r.random_range(0.4..1.8),
-        grass: [r.random_range(0.25..0.45), r.random_range(0.38..0.48), r.random_range(0.15..0.25)],
+        grass: [
+            r.random_range(0.25..0.45),
+            r.random_range(0.38..0.48),
+            r.random_range(0.15..0.25),
+        ],
     };
     let mut world = World::generate(style, r.random());
     let pose = CameraPose {
@@ -93,10 +99,23 @@ pub fn render_object_scene(seed: u64, index: u64, width: u32, height: u32) -> Ob
     // Objects: kinds chosen to suit the ground they stand on.
     let mut placed: Vec<(ObjectKind, usize, Placement, f64)> = Vec::new();
     for _ in 0..r.random_range(10..45) {
-        let (u, v) = (r.random_range(0.0..width as f64), r.random_range(0.0..height as f64));
-        let Some((x, y)) = cam.unproject(u, v) else { continue };
-        let road_heading = if (world.roads_x.iter().map(|l| (l - x).abs()).fold(f64::INFINITY, f64::min))
-            < (world.roads_y.iter().map(|l| (l - y).abs()).fold(f64::INFINITY, f64::min))
+        let (u, v) = (
+            r.random_range(0.0..width as f64),
+            r.random_range(0.0..height as f64),
+        );
+        let Some((x, y)) = cam.unproject(u, v) else {
+            continue;
+        };
+        let road_heading = if (world
+            .roads_x
+            .iter()
+            .map(|l| (l - x).abs())
+            .fold(f64::INFINITY, f64::min))
+            < (world
+                .roads_y
+                .iter()
+                .map(|l| (l - y).abs())
+                .fold(f64::INFINITY, f64::min))
         {
             FRAC_PI_2
         } else {
@@ -104,12 +123,20 @@ pub fn render_object_scene(seed: u64, index: u64, width: u32, height: u32) -> Ob
         } + if r.random_bool(0.5) { PI } else { 0.0 };
         let free_heading = r.random_range(0.0..TAU);
         let (kind, sprite, heading) = match (world.on_road(x, y), world.land_use(x, y)) {
-            (true, _) => (ObjectKind::Vehicle, CarLook::random(&mut r).sprite(), road_heading),
+            (true, _) => (
+                ObjectKind::Vehicle,
+                CarLook::random(&mut r).sprite(),
+                road_heading,
+            ),
             (false, None) => person(&mut r, free_heading),
             (_, Some(LandUse::Water)) => (ObjectKind::Boat, boat_sprite(&mut r), free_heading),
             (_, Some(LandUse::Parking)) => match r.random_range(0..4) {
                 0 => (ObjectKind::Container, container_sprite(&mut r), road_heading),
-                _ => (ObjectKind::Vehicle, CarLook::random(&mut r).sprite(), road_heading + FRAC_PI_2),
+                _ => (
+                    ObjectKind::Vehicle,
+                    CarLook::random(&mut r).sprite(),
+                    road_heading + FRAC_PI_2,
+                ),
             },
             (_, Some(LandUse::Plaza | LandUse::Residential)) => person(&mut r, free_heading),
             (_, Some(_)) => match r.random_range(0..6) {
@@ -117,27 +144,60 @@ pub fn render_object_scene(seed: u64, index: u64, width: u32, height: u32) -> Ob
                 2 => (ObjectKind::Container, container_sprite(&mut r), free_heading),
                 3 => {
                     let size = [r.random_range(6.0..20.0), r.random_range(5.0..14.0)];
-                    (ObjectKind::Building, building_sprite(&mut r, size, world.style.sun, road_heading as f32), road_heading)
+                    (
+                        ObjectKind::Building,
+                        building_sprite(&mut r, size, world.style.sun, road_heading as f32),
+                        road_heading,
+                    )
                 }
                 4 => person(&mut r, free_heading),
-                _ => (ObjectKind::Vehicle, CarLook::random(&mut r).sprite(), free_heading),
+                _ => (
+                    ObjectKind::Vehicle,
+                    CarLook::random(&mut r).sprite(),
+                    free_heading,
+                ),
             },
         };
         let radius = sprite.extent[0].max(sprite.extent[1]) as f64 / 2.0;
-        if placed.iter().any(|(_, _, p, rad)| (p.position[0] - x).hypot(p.position[1] - y) < rad + radius) {
+        if placed
+            .iter()
+            .any(|(_, _, p, rad)| (p.position[0] - x).hypot(p.position[1] - y) < rad + radius)
+        {
             continue;
         }
         let index = world.add_sprite(sprite);
-        placed.push((kind, index, Placement { position: [x, y], heading }, radius));
+        placed.push((
+            kind,
+            index,
+            Placement {
+                position: [x, y],
+                heading,
+            },
+            radius,
+        ));
     }
     // A few trees over everything, hiding parts of some objects.
     let mut canopies = Vec::new();
     for k in 0..r.random_range(0..6) {
-        let (u, v) = (r.random_range(0.0..width as f64), r.random_range(0.0..height as f64));
+        let (u, v) = (
+            r.random_range(0.0..width as f64),
+            r.random_range(0.0..height as f64),
+        );
         if let Some((x, y)) = cam.unproject(u, v) {
             let green = [0.15, 0.27, 0.1];
-            let sprite = world.add_sprite(canopy_sprite(noise_seed(&[seed, index, k]), r.random_range(2.5..5.0), world.style.sun, green));
-            canopies.push((sprite, Placement { position: [x, y], heading: 0.0 }));
+            let sprite = world.add_sprite(canopy_sprite(
+                noise_seed(&[seed, index, k]),
+                r.random_range(2.5..5.0),
+                world.style.sun,
+                green,
+            ));
+            canopies.push((
+                sprite,
+                Placement {
+                    position: [x, y],
+                    heading: 0.0,
+                },
+            ));
         }
     }
     let mut canvas = Canvas::new(width, height);
@@ -157,7 +217,9 @@ pub fn render_object_scene(seed: u64, index: u64, width: u32, height: u32) -> Ob
     let mut relabel = vec![0u16; placed.len() + 1];
     let mut objects = Vec::new();
     for (k, (kind, sprite, at, _)) in placed.iter().enumerate() {
-        let Some((bbox, count)) = canvas.labelled_extent(k as u16 + 1) else { continue };
+        let Some((bbox, count)) = canvas.labelled_extent(k as u16 + 1) else {
+            continue;
+        };
         let ppm = cam.pixels_per_metre(at.position[0], at.position[1]);
         let area = world.sprites[*sprite].area as f64 * ppm * ppm;
         if count >= MIN_PIXELS && count as f64 >= MIN_VISIBLE * area {
@@ -185,5 +247,9 @@ pub fn render_object_scene(seed: u64, index: u64, width: u32, height: u32) -> Ob
 
 fn person(r: &mut impl Rng, heading: f64) -> (ObjectKind, super::sprite::Sprite, f64) {
     let look = PersonLook::random(r);
-    (ObjectKind::Person, look.sprite(r.random_range(0.0..1.0), 0.22), heading)
+    (
+        ObjectKind::Person,
+        look.sprite(r.random_range(0.0..1.0), 0.22),
+        heading,
+    )
 }

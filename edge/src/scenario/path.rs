@@ -44,7 +44,10 @@ impl Path {
     /// The point `s` metres along (clamped to the ends).
     pub fn at(&self, s: f64) -> [f64; 2] {
         let s = s.clamp(0.0, self.length());
-        let i = self.lengths.partition_point(|&l| l <= s).clamp(1, self.points.len() - 1);
+        let i = self
+            .lengths
+            .partition_point(|&l| l <= s)
+            .clamp(1, self.points.len() - 1);
         let (l0, l1) = (self.lengths[i - 1], self.lengths[i]);
         let t = if l1 > l0 { (s - l0) / (l1 - l0) } else { 0.0 };
         let (a, b) = (self.points[i - 1], self.points[i]);
@@ -71,7 +74,10 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
 
 fn towards(from: [f64; 2], to: [f64; 2], d: f64) -> [f64; 2] {
     let l = dist(from, to).max(1e-9);
-    [from[0] + (to[0] - from[0]) * d / l, from[1] + (to[1] - from[1]) * d / l]
+    [
+        from[0] + (to[0] - from[0]) * d / l,
+        from[1] + (to[1] - from[1]) * d / l,
+    ]
 }
 
 #[cfg(test)]

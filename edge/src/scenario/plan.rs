@@ -93,12 +93,20 @@ pub fn reference_focal() -> f64 {
 
 impl Plan {
     /// Plans `frames` frames of `name` with `recipe` in `world` (adding the
-    /// actors' sprites and the route's occluders to it).
-    pub fn build(name: ScenarioName, recipe: &Recipe, seed: u64, frames: usize, world: &mut World) -> Self {
+    /// actors' sprites and the route's occluders to it). `seed` drives the
+    /// timeline; `target_seed` only the target's look, so that a scenario's
+    /// phases (different timelines) share their target instance.
+    pub fn build(
+        name: ScenarioName,
+        recipe: &Recipe,
+        seed: u64,
+        target_seed: u64,
+        frames: usize,
+        world: &mut World,
+    ) -> Self {
         let frames = frames.max(1);
         let mut r = rng(&[seed, name as u64, 0x91a7]);
-        // The target's look depends on the scenario and seed only: the same in both phases.
-        let mut look_rng = rng(&[seed, name as u64, 0x7a6e]);
+        let mut look_rng = rng(&[target_seed, name as u64, 0x7a6e]);
         let (target, others) = match name {
             ScenarioName::CarChaser => {
                 let look = CarLook::target(&mut look_rng);
@@ -107,7 +115,17 @@ impl Plan {
             ScenarioName::PersonFinder => {
                 let look = PersonLook::target(&mut look_rng);
                 let (target, mut others) = plan_crowd(recipe, frames, world, &mut r, look);
-                let (_, cars) = plan_traffic(&Recipe { others: recipe.traffic, lookalikes: 0, ..recipe.clone() }, frames, world, &mut r, None);
+                let (_, cars) = plan_traffic(
+                    &Recipe {
+                        others: recipe.traffic,
+                        lookalikes: 0,
+                        ..recipe.clone()
+                    },
+                    frames,
+                    world,
+                    &mut r,
+                    None,
+                );
                 others.splice(0..0, cars);
                 (target, others)
             }
@@ -118,14 +136,28 @@ impl Plan {
             .map(|t| {
                 let prev = &cameras[t.saturating_sub(1)];
                 let cam = Camera::new(&cameras[t], REFERENCE_WIDTH as u32, REFERENCE_WIDTH as u32);
-                let (u, v) = cam.project(prev.look_at[0], prev.look_at[1]).unwrap_or((360.0, 360.0));
+                let (u, v) = cam
+                    .project(prev.look_at[0], prev.look_at[1])
+                    .unwrap_or((360.0, 360.0));
                 // A quarter of the frame interval is exposed.
-                [0.25 * (REFERENCE_WIDTH / 2.0 - u), 0.25 * (REFERENCE_WIDTH / 2.0 - v)]
+                [
+                    0.25 * (REFERENCE_WIDTH / 2.0 - u),
+                    0.25 * (REFERENCE_WIDTH / 2.0 - v),
+                ]
             })
             .collect();
         let drift = noise_seed(&[seed, 0xe4]);
-        let exposure = (0..frames).map(|t| recipe.exposure * (0.94 + 0.12 * value(drift, t as f32 / 70.0, 0.5))).collect();
-        Self { target, others, cameras, smear, exposure, events }
+        let exposure = (0..frames)
+            .map(|t| recipe.exposure * (0.94 + 0.12 * value(drift, t as f32 / 70.0, 0.5)))
+            .collect();
+        Self {
+            target,
+            others,
+            cameras,
+            smear,
+            exposure,
+            events,
+        }
     }
 
     /// The target's box as projected, before occlusion and clipping (the
@@ -156,13 +188,22 @@ pub fn projected_corners(cam: &Camera, pose: &Pose, size: [f64; 2]) -> Option<BB
 
 /// Cars on the road grid: the target (when given) and `others`, some of
 /// them look-alikes, some driving the target's route ahead or behind it.
-fn plan_traffic(recipe: &Recipe, frames: usize, world: &mut World, r: &mut ChaCha8Rng, target: Option<CarLook>) -> (Actor, Vec<Actor>) {
+fn plan_traffic(
+    recipe: &Recipe,
+    frames: usize,
+    world: &mut World,
+    r: &mut ChaCha8Rng,
+    target: Option<CarLook>,
+) -> (Actor, Vec<Actor>) {
     let size = world.style.size;
     let need = recipe.speed.1 * frames as f64 * FRAME_TIME + 200.0;
     let target_path = grid_route(world, r, size * 0.3, need);
     let look = target.clone().unwrap_or_else(|| CarLook::random(r));
     let target_sprite = world.add_sprite(look.sprite());
-    let target_actor = Actor { sprites: vec![target_sprite], poses: drive(&target_path, recipe.speed, frames, r, 0.0) };
+    let target_actor = Actor {
+        sprites: vec![target_sprite],
+        poses: drive(&target_path, recipe.speed, frames, r, 0.0),
+    };
     let travelled = travelled(&target_actor.poses);
     let mut others = Vec::new();
     for k in 0..recipe.others {
@@ -180,7 +221,11 @@ fn plan_traffic(recipe: &Recipe, frames: usize, world: &mut World, r: &mut ChaCh
                 .enumerate()
                 .map(|(t, p)| {
                     let s = travelled[t] + lead;
-                    Pose { position: target_path.at(s), heading: target_path.heading(s), gait: p.gait }
+                    Pose {
+                        position: target_path.at(s),
+                        heading: target_path.heading(s),
+                        gait: p.gait,
+                    }
                 })
                 .collect()
         } else {
@@ -188,7 +233,10 @@ fn plan_traffic(recipe: &Recipe, frames: usize, world: &mut World, r: &mut ChaCh
             let start = r.random_range(0.0..60.0);
             drive(&path, recipe.speed, frames, r, start)
         };
-        others.push(Actor { sprites: vec![sprite], poses });
+        others.push(Actor {
+            sprites: vec![sprite],
+            poses,
+        });
     }
     (target_actor, others)
 }
@@ -213,8 +261,14 @@ fn travelled(poses: &[Pose]) -> Vec<f64> {
 fn grid_route(world: &World, r: &mut ChaCha8Rng, margin: f64, need: f64) -> Path {
     let size = world.style.size;
     let inside = |lines: &[f64]| -> Vec<usize> {
-        let v: Vec<usize> = (0..lines.len()).filter(|&i| lines[i] > margin && lines[i] < size - margin).collect();
-        if v.len() >= 2 { v } else { (0..lines.len()).collect() }
+        let v: Vec<usize> = (0..lines.len())
+            .filter(|&i| lines[i] > margin && lines[i] < size - margin)
+            .collect();
+        if v.len() >= 2 {
+            v
+        } else {
+            (0..lines.len()).collect()
+        }
     };
     let (xs, ys) = (inside(&world.roads_x), inside(&world.roads_y));
     let mut node = (xs[r.random_range(0..xs.len())], ys[r.random_range(0..ys.len())]);
@@ -234,7 +288,10 @@ fn grid_route(world: &World, r: &mut ChaCha8Rng, margin: f64, need: f64) -> Path
             1 => right,
             _ => dir,
         };
-        let next_dir = [choice, dir, left, right, (-dir.0, -dir.1)].into_iter().find(|&d| valid(node, d)).unwrap_or(dir);
+        let next_dir = [choice, dir, left, right, (-dir.0, -dir.1)]
+            .into_iter()
+            .find(|&d| valid(node, d))
+            .unwrap_or(dir);
         if !valid(node, next_dir) {
             break;
         }
@@ -260,10 +317,17 @@ fn grid_route(world: &World, r: &mut ChaCha8Rng, margin: f64, need: f64) -> Path
     }
     let points: Vec<[f64; 2]> = (0..n)
         .map(|k| {
-            let n1 = normal(centre[k.saturating_sub(1).min(n - 2)], centre[k.max(1).min(n - 1)]);
+            let n1 = normal(
+                centre[k.saturating_sub(1).min(n - 2)],
+                centre[k.max(1).min(n - 1)],
+            );
             let n2 = normal(centre[k.min(n - 2)], centre[(k + 1).min(n - 1)]);
             let dot = 1.0 + n1[0] * n2[0] + n1[1] * n2[1];
-            let m = if dot > 0.2 { [(n1[0] + n2[0]) / dot, (n1[1] + n2[1]) / dot] } else { n1 };
+            let m = if dot > 0.2 {
+                [(n1[0] + n2[0]) / dot, (n1[1] + n2[1]) / dot]
+            } else {
+                n1
+            };
             [centre[k][0] + lane * m[0], centre[k][1] + lane * m[1]]
         })
         .collect();
@@ -294,7 +358,11 @@ fn drive(path: &Path, speed: (f64, f64), frames: usize, r: &mut ChaCha8Rng, star
             }
             let dv = (want - v).clamp(-4.0 * FRAME_TIME, 2.5 * FRAME_TIME);
             v += dv;
-            let pose = Pose { position: path.at(s), heading: path.heading(s), gait: 0.0 };
+            let pose = Pose {
+                position: path.at(s),
+                heading: path.heading(s),
+                gait: 0.0,
+            };
             s += v * FRAME_TIME;
             pose
         })
@@ -302,30 +370,55 @@ fn drive(path: &Path, speed: (f64, f64), frames: usize, r: &mut ChaCha8Rng, star
 }
 
 /// People walking across parks and squares: the target and the crowd.
-fn plan_crowd(recipe: &Recipe, frames: usize, world: &mut World, r: &mut ChaCha8Rng, target: PersonLook) -> (Actor, Vec<Actor>) {
+fn plan_crowd(
+    recipe: &Recipe,
+    frames: usize,
+    world: &mut World,
+    r: &mut ChaCha8Rng,
+    target: PersonLook,
+) -> (Actor, Vec<Actor>) {
     const GAIT_FRAMES: usize = 8;
     let cycle = |world: &mut World, look: &PersonLook| -> Vec<usize> {
-        (0..GAIT_FRAMES).map(|g| world.add_sprite(look.sprite(g as f32 / GAIT_FRAMES as f32, 0.22))).collect()
+        (0..GAIT_FRAMES)
+            .map(|g| world.add_sprite(look.sprite(g as f32 / GAIT_FRAMES as f32, 0.22)))
+            .collect()
     };
     let size = world.style.size;
     let need = 3.0 * frames as f64 * FRAME_TIME + 30.0;
     let start = walkable_point(world, r, [size * 0.5, size * 0.5], size * 0.15);
     let path = walk_route(world, r, start, size * 0.2, need);
-    let target_actor = Actor { sprites: cycle(world, &target), poses: walk(&path, recipe.speed, frames, r, true) };
+    let target_actor = Actor {
+        sprites: cycle(world, &target),
+        poses: walk(&path, recipe.speed, frames, r, true),
+    };
     let mut others = Vec::new();
     for k in 0..recipe.others {
-        let look = if k < recipe.lookalikes { PersonLook::distractor_of(&target, r) } else { PersonLook::random(r) };
+        let look = if k < recipe.lookalikes {
+            PersonLook::distractor_of(&target, r)
+        } else {
+            PersonLook::random(r)
+        };
         // The crowd gathers where the target walks.
         let anchor = target_actor.poses[r.random_range(0..frames)].position;
         let begin = walkable_point(world, r, anchor, 40.0);
         let poses = if r.random_bool(0.3) {
             let heading = r.random_range(0.0..TAU);
-            vec![Pose { position: begin, heading, gait: 0.0 }; frames]
+            vec![
+                Pose {
+                    position: begin,
+                    heading,
+                    gait: 0.0
+                };
+                frames
+            ]
         } else {
             let path = walk_route(world, r, begin, size * 0.1, need);
             walk(&path, recipe.speed, frames, r, false)
         };
-        others.push(Actor { sprites: cycle(world, &look), poses });
+        others.push(Actor {
+            sprites: cycle(world, &look),
+            poses,
+        });
     }
     (target_actor, others)
 }
@@ -333,12 +426,18 @@ fn plan_crowd(recipe: &Recipe, frames: usize, world: &mut World, r: &mut ChaCha8
 fn walkable(world: &World, p: [f64; 2], margin: f64) -> bool {
     let size = world.style.size;
     p.iter().all(|&c| c > margin && c < size - margin)
-        && !matches!(world.land_use(p[0], p[1]), Some(LandUse::Residential | LandUse::Forest | LandUse::Water))
+        && !matches!(
+            world.land_use(p[0], p[1]),
+            Some(LandUse::Residential | LandUse::Forest | LandUse::Water)
+        )
 }
 
 fn walkable_point(world: &World, r: &mut ChaCha8Rng, around: [f64; 2], radius: f64) -> [f64; 2] {
     for _ in 0..100 {
-        let p = [around[0] + r.random_range(-radius..radius), around[1] + r.random_range(-radius..radius)];
+        let p = [
+            around[0] + r.random_range(-radius..radius),
+            around[1] + r.random_range(-radius..radius),
+        ];
         if walkable(world, p, 5.0) {
             return p;
         }
@@ -360,7 +459,11 @@ fn walk_route(world: &World, r: &mut ChaCha8Rng, start: [f64; 2], margin: f64, n
             let end = [here[0] + d * h.cos(), here[1] + d * h.sin()];
             let clear = (1..=(d / 2.0) as usize).all(|k| {
                 let t = k as f64 * 2.0 / d;
-                walkable(world, [here[0] + (end[0] - here[0]) * t, here[1] + (end[1] - here[1]) * t], margin)
+                walkable(
+                    world,
+                    [here[0] + (end[0] - here[0]) * t, here[1] + (end[1] - here[1]) * t],
+                    margin,
+                )
             });
             clear.then_some((end, h, d))
         });
@@ -399,7 +502,11 @@ fn walk(path: &Path, speed: (f64, f64), frames: usize, r: &mut ChaCha8Rng, jogs:
             }
             hold -= 1;
             v += (want - v).clamp(-2.0 * FRAME_TIME, 2.0 * FRAME_TIME);
-            let pose = Pose { position: path.at(s), heading: path.heading(s), gait };
+            let pose = Pose {
+                position: path.at(s),
+                heading: path.heading(s),
+                gait,
+            };
             s += v * FRAME_TIME;
             // One gait cycle (two steps) per 1.3 m.
             gait = (gait + v * FRAME_TIME / 1.3).fract();
@@ -410,7 +517,13 @@ fn walk(path: &Path, speed: (f64, f64), frames: usize, r: &mut ChaCha8Rng, jogs:
 
 /// Bridges (cars) or awnings (people) across the target's route, plus trees
 /// overhanging it, so that the target is hidden now and then.
-fn place_route_occluders(name: ScenarioName, recipe: &Recipe, target: &Actor, world: &mut World, r: &mut ChaCha8Rng) {
+fn place_route_occluders(
+    name: ScenarioName,
+    recipe: &Recipe,
+    target: &Actor,
+    world: &mut World,
+    r: &mut ChaCha8Rng,
+) {
     let n = target.poses.len();
     if n < 2 {
         return;
@@ -423,40 +536,85 @@ fn place_route_occluders(name: ScenarioName, recipe: &Recipe, target: &Actor, wo
             ScenarioName::CarChaser => {
                 // A bridge across the road, square to it.
                 let road = (pose.heading / FRAC_PI_2).round() * FRAC_PI_2;
-                (world.add_sprite(bridge_sprite(r.random_range(8.0..13.0), 40.0)), road)
+                (
+                    world.add_sprite(bridge_sprite(r.random_range(8.0..13.0), 40.0)),
+                    road,
+                )
             }
             ScenarioName::PersonFinder => {
                 let size = [r.random_range(3.0..6.0), r.random_range(3.0..5.0)];
-                (world.add_sprite(awning_sprite(r, size)), pose.heading + r.random_range(-0.3..0.3))
+                (
+                    world.add_sprite(awning_sprite(r, size)),
+                    pose.heading + r.random_range(-0.3..0.3),
+                )
             }
         };
-        world.props.push(Prop { sprite, position: pose.position, heading, above: true, shadow: None });
+        world.props.push(Prop {
+            sprite,
+            position: pose.position,
+            heading,
+            above: true,
+            shadow: None,
+        });
     }
     let green = [0.16, 0.26, 0.1];
     for k in 0..recipe.route_trees {
         let t = r.random_range(0..n);
         let pose = target.poses[t];
-        let radius = r.random_range(2.5..5.0) * if name == ScenarioName::PersonFinder { 0.8 } else { 1.0 };
+        let radius = r.random_range(2.5..5.0)
+            * if name == ScenarioName::PersonFinder {
+                0.8
+            } else {
+                1.0
+            };
         let side = radius * r.random_range(0.3..0.9) * if r.random_bool(0.5) { 1.0 } else { -1.0 };
         let (s, c) = pose.heading.sin_cos();
         let position = [pose.position[0] - s * side, pose.position[1] + c * side];
-        let sprite = world.add_sprite(canopy_sprite(noise_seed(&[k as u64, 0x77ee]), radius as f32, sun, green));
-        world.props.push(Prop { sprite, position, heading: 0.0, above: true, shadow: None });
+        let sprite = world.add_sprite(canopy_sprite(
+            noise_seed(&[k as u64, 0x77ee]),
+            radius as f32,
+            sun,
+            green,
+        ));
+        world.props.push(Prop {
+            sprite,
+            position,
+            heading: 0.0,
+            above: true,
+            shadow: None,
+        });
     }
 }
 
 /// The drone: it follows the target with lag, climbs and descends over the
 /// recipe's altitude range, yaws slowly, tilts, and suffers the events.
-fn plan_camera(name: ScenarioName, recipe: &Recipe, target: &Actor, frames: usize, r: &mut ChaCha8Rng) -> (Vec<CameraPose>, Vec<Event>) {
+fn plan_camera(
+    name: ScenarioName,
+    recipe: &Recipe,
+    target: &Actor,
+    frames: usize,
+    r: &mut ChaCha8Rng,
+) -> (Vec<CameraPose>, Vec<Event>) {
     let focal = reference_focal();
     let length = Recipe::target_length(name);
-    let (h_lo, h_hi) = (focal * length / recipe.target_px.1, focal * length / recipe.target_px.0);
+    let (h_lo, h_hi) = (
+        focal * length / recipe.target_px.1,
+        focal * length / recipe.target_px.0,
+    );
     let altitude = altitude_schedule(frames, h_lo, h_hi, r);
     let mut events = Vec::new();
     let gusts = (frames as f64 / recipe.gust_every).round() as usize;
     for _ in 0..gusts {
-        let kind = if r.random_bool(0.7) { EventKind::Gust } else { EventKind::Turn };
-        events.push(Event { kind, frame: r.random_range(0..frames), frames: if kind == EventKind::Gust { 6 } else { 18 } });
+        let kind = if r.random_bool(0.7) {
+            EventKind::Gust
+        } else {
+            EventKind::Turn
+        };
+        events.push(Event {
+            kind,
+            frame: r.random_range(0..frames),
+            frames: if kind == EventKind::Gust { 6 } else { 18 },
+        });
     }
     // Look-aways in separate stretches of the timeline, none in the first 10 frames.
     let span = frames / recipe.look_aways.max(1);
@@ -464,7 +622,11 @@ fn plan_camera(name: ScenarioName, recipe: &Recipe, target: &Actor, frames: usiz
         for k in 0..recipe.look_aways {
             let length = r.random_range(50..90).min(span / 2);
             let frame = k * span + r.random_range(10..span - length);
-            events.push(Event { kind: EventKind::LookAway, frame, frames: length });
+            events.push(Event {
+                kind: EventKind::LookAway,
+                frame,
+                frames: length,
+            });
         }
     }
     events.sort_by_key(|e| e.frame);
@@ -479,7 +641,10 @@ fn plan_camera(name: ScenarioName, recipe: &Recipe, target: &Actor, frames: usiz
         let metres_per_px = h / focal;
         let pose = target.poses[t];
         let prev = target.poses[t.saturating_sub(1)].position;
-        let vel = [(pose.position[0] - prev[0]) / FRAME_TIME, (pose.position[1] - prev[1]) / FRAME_TIME];
+        let vel = [
+            (pose.position[0] - prev[0]) / FRAME_TIME,
+            (pose.position[1] - prev[1]) / FRAME_TIME,
+        ];
         let mut want = [pose.position[0] + 0.5 * vel[0], pose.position[1] + 0.5 * vel[1]];
         for e in events.iter().filter(|e| t >= e.frame && t < e.frame + e.frames) {
             let local = (t - e.frame) as f64;
@@ -490,11 +655,15 @@ fn plan_camera(name: ScenarioName, recipe: &Recipe, target: &Actor, frames: usiz
                     shake = [px * metres_per_px * a.cos(), px * metres_per_px * a.sin()];
                     yaw_rate += r.random_range(-0.06..0.06);
                 }
-                EventKind::Turn if t == e.frame => yaw_rate += r.random_range(0.035..0.06) * if r.random_bool(0.5) { 1.0 } else { -1.0 },
+                EventKind::Turn if t == e.frame => {
+                    yaw_rate += r.random_range(0.035..0.06) * if r.random_bool(0.5) { 1.0 } else { -1.0 }
+                }
                 EventKind::LookAway => {
                     // Ramp out, hold, ramp back, each ramp a quarter of the event at most.
                     let edge = (e.frames as f64 / 4.0).min(25.0);
-                    let ramp = (local / edge).min((e.frames as f64 - local) / edge).clamp(0.0, 1.0);
+                    let ramp = (local / edge)
+                        .min((e.frames as f64 - local) / edge)
+                        .clamp(0.0, 1.0);
                     let ramp = ramp * ramp * (3.0 - 2.0 * ramp);
                     let d = 1.1 * REFERENCE_WIDTH * metres_per_px * ramp;
                     let a = away_dir + e.frame as f64;
@@ -504,13 +673,23 @@ fn plan_camera(name: ScenarioName, recipe: &Recipe, target: &Actor, frames: usiz
             }
         }
         // Lagging pursuit, plus the gust's decaying push and a little hovering wobble.
-        look = [look[0] + 0.14 * (want[0] - look[0]) + shake[0], look[1] + 0.14 * (want[1] - look[1]) + shake[1]];
+        look = [
+            look[0] + 0.14 * (want[0] - look[0]) + shake[0],
+            look[1] + 0.14 * (want[1] - look[1]) + shake[1],
+        ];
         shake = [shake[0] * 0.55, shake[1] * 0.55];
         let wobble = |k: u32| (value(jitter ^ k, t as f32 / 9.0, 0.0) as f64 - 0.5) * 3.0 * metres_per_px;
         yaw_rate = (yaw_rate * 0.93 + r.random_range(-0.0015..0.0015)).clamp(-0.07, 0.07);
         yaw += yaw_rate + 0.004 * (t as f64 / 150.0).sin();
-        let tilt = recipe.max_tilt * (0.5 + 0.5 * (t as f64 / 97.0 + 1.3).sin()) * (value(jitter ^ 9, t as f32 / 200.0, 3.0) as f64);
-        cameras.push(CameraPose { look_at: [look[0] + wobble(1), look[1] + wobble(2)], altitude: h, yaw, tilt });
+        let tilt = recipe.max_tilt
+            * (0.5 + 0.5 * (t as f64 / 97.0 + 1.3).sin())
+            * (value(jitter ^ 9, t as f32 / 200.0, 3.0) as f64);
+        cameras.push(CameraPose {
+            look_at: [look[0] + wobble(1), look[1] + wobble(2)],
+            altitude: h,
+            yaw,
+            tilt,
+        });
     }
     (cameras, events)
 }
@@ -529,7 +708,11 @@ fn altitude_schedule(frames: usize, lo: f64, hi: f64, r: &mut ChaCha8Rng) -> Vec
     let inner: Vec<usize> = (1..keys.len()).filter(|&k| keys[k] < frames).collect();
     if inner.len() >= 2 {
         let a = inner[r.random_range(0..inner.len())];
-        let b = *inner.iter().filter(|&&k| k != a).nth(r.random_range(0..inner.len() - 1)).unwrap();
+        let b = *inner
+            .iter()
+            .filter(|&&k| k != a)
+            .nth(r.random_range(0..inner.len() - 1))
+            .unwrap();
         values[a] = llo;
         values[b] = lhi;
     }

@@ -70,9 +70,21 @@ pub fn contact_sheet(tiles: &[Tile], columns: usize) -> RgbImage {
         let y0 = gap + (k / columns) as u32 * (cell_h + gap);
         image::imageops::replace(&mut sheet, &tile.image, x0 as i64, y0 as i64);
         for (b, colour) in &tile.boxes {
-            draw_box(&mut sheet, &BBox::new(b.x + x0 as f64, b.y + y0 as f64, b.w, b.h), *colour, 1);
+            draw_box(
+                &mut sheet,
+                &BBox::new(b.x + x0 as f64, b.y + y0 as f64, b.w, b.h),
+                *colour,
+                1,
+            );
         }
-        fill_rect(&mut sheet, x0, y0, 4 * tile.caption.len() as u32 * 2 + 4, 14, Rgb([0, 0, 0]));
+        fill_rect(
+            &mut sheet,
+            x0,
+            y0,
+            4 * tile.caption.len() as u32 * 2 + 4,
+            14,
+            Rgb([0, 0, 0]),
+        );
         draw_text(&mut sheet, x0 + 2, y0 + 2, &tile.caption, Rgb([255, 255, 255]), 2);
         if tile.flagged {
             fill_rect(&mut sheet, x0 + tile.image.width() - 10, y0, 10, 10, ALERT);
@@ -143,7 +155,14 @@ pub fn draw_text(img: &mut RgbImage, x: u32, y: u32, text: &str, colour: Rgb<u8>
         for (row, bits) in g.iter().enumerate() {
             for col in 0..3 {
                 if bits & (4 >> col) != 0 {
-                    fill_rect(img, cx + col * scale, y + row as u32 * scale, scale, scale, colour);
+                    fill_rect(
+                        img,
+                        cx + col * scale,
+                        y + row as u32 * scale,
+                        scale,
+                        scale,
+                        colour,
+                    );
                 }
             }
         }

@@ -35,7 +35,10 @@ impl Sprite {
         let (s, c) = (heading.sin() as f32, heading.cos() as f32);
         let cast = [c * cx + s * cy, -s * cx + c * cy];
         let tpm = self.texels_per_metre;
-        let extent = [self.extent[0] + 2.0 * cast[0].abs(), self.extent[1] + 2.0 * cast[1].abs()];
+        let extent = [
+            self.extent[0] + 2.0 * cast[0].abs(),
+            self.extent[1] + 2.0 * cast[1].abs(),
+        ];
         let mut p = Painter::new(extent, tpm);
         let taps = ((cast[0].hypot(cast[1]) * tpm).ceil() as usize + 1).max(2);
         let (w, h) = (p.width, p.height);
@@ -47,7 +50,11 @@ impl Sprite {
                     .map(|k| {
                         let t = k as f32 / (taps - 1) as f32;
                         let (su, sv) = (u - t * cast[0], v - t * cast[1]);
-                        self.texture.alpha(0, (su + self.extent[0] / 2.0) * tpm, (sv + self.extent[1] / 2.0) * tpm)
+                        self.texture.alpha(
+                            0,
+                            (su + self.extent[0] / 2.0) * tpm,
+                            (sv + self.extent[1] / 2.0) * tpm,
+                        )
                     })
                     .fold(0.0f32, f32::max);
                 p.rgba[j * w + i] = [0.0, 0.0, 0.0, alpha];
@@ -116,7 +123,11 @@ impl Painter {
             .iter()
             .map(|p| {
                 let a = p[3];
-                let straight = if a > 0.0 { [p[0] / a, p[1] / a, p[2] / a] } else { [0.0; 3] };
+                let straight = if a > 0.0 {
+                    [p[0] / a, p[1] / a, p[2] / a]
+                } else {
+                    [0.0; 3]
+                };
                 premultiplied(straight, a)
             })
             .collect();
@@ -162,7 +173,11 @@ mod tests {
     #[test]
     fn painted_area_matches_the_shape() {
         let mut p = Painter::new([4.0, 2.0], 20.0);
-        p.fill(|u, v| rounded_box(u, v, [0.0, 0.0], [1.5, 0.5], 0.0), |_, _| [1.0, 0.0, 0.0], 1.0);
+        p.fill(
+            |u, v| rounded_box(u, v, [0.0, 0.0], [1.5, 0.5], 0.0),
+            |_, _| [1.0, 0.0, 0.0],
+            1.0,
+        );
         let s = p.finish(1.0);
         assert!((s.area - 3.0).abs() < 0.1, "{}", s.area);
         assert_eq!(s.texture.texel(40, 20), [255, 0, 0, 255]);

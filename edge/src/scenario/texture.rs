@@ -35,8 +35,15 @@ impl Texture {
     /// When `texels.len() != width * height` or a side is 0: the callers are
     /// the renderer's own generators, so this is a programming error.
     pub fn new(width: usize, height: usize, texels: Vec<[u8; 4]>, wrap: Wrap) -> Self {
-        assert!(width > 0 && height > 0 && texels.len() == width * height, "bad texture size");
-        let mut levels = vec![Level { width, height, texels }];
+        assert!(
+            width > 0 && height > 0 && texels.len() == width * height,
+            "bad texture size"
+        );
+        let mut levels = vec![Level {
+            width,
+            height,
+            texels,
+        }];
         while let Some(last) = levels.last().filter(|l| l.width > 1 || l.height > 1) {
             levels.push(downsample(last));
         }
@@ -128,14 +135,24 @@ impl Texture {
         let (w, h) = (l.width as i32, l.height as i32);
         if ix >= 0 && iy >= 0 && ix + 1 < w && iy + 1 < h {
             let i = iy as usize * l.width + ix as usize;
-            return [l.texels[i], l.texels[i + 1], l.texels[i + l.width], l.texels[i + l.width + 1]];
+            return [
+                l.texels[i],
+                l.texels[i + 1],
+                l.texels[i + l.width],
+                l.texels[i + l.width + 1],
+            ];
         }
         let fetch = |cx: i32, cy: i32| match self.wrap {
             Wrap::Transparent if cx < 0 || cy < 0 || cx >= w || cy >= h => [0; 4],
             Wrap::Transparent => l.texels[cy as usize * l.width + cx as usize],
             Wrap::Mirror => l.texels[mirror(cy as i64, l.height) * l.width + mirror(cx as i64, l.width)],
         };
-        [fetch(ix, iy), fetch(ix + 1, iy), fetch(ix, iy + 1), fetch(ix + 1, iy + 1)]
+        [
+            fetch(ix, iy),
+            fetch(ix + 1, iy),
+            fetch(ix, iy + 1),
+            fetch(ix + 1, iy + 1),
+        ]
     }
 }
 
@@ -168,7 +185,11 @@ fn downsample(src: &Level) -> Level {
             }));
         }
     }
-    Level { width, height, texels }
+    Level {
+        width,
+        height,
+        texels,
+    }
 }
 
 /// Premultiplies a straight-alpha colour in `[0, 1]` into a texel.
@@ -185,7 +206,12 @@ mod tests {
 
     #[test]
     fn pyramid_averages_and_sampling_interpolates() {
-        let texels = vec![[0, 0, 0, 255], [255, 255, 255, 255], [0, 0, 0, 255], [255, 255, 255, 255]];
+        let texels = vec![
+            [0, 0, 0, 255],
+            [255, 255, 255, 255],
+            [0, 0, 0, 255],
+            [255, 255, 255, 255],
+        ];
         let t = Texture::new(2, 2, texels, Wrap::Transparent);
         assert_eq!(t.levels.len(), 2);
         assert_eq!(t.levels[1].texels[0], [128, 128, 128, 255]);
@@ -195,7 +221,7 @@ mod tests {
         // Far outside a transparent texture: nothing.
         assert_eq!(t.sample(-10.0, 1.0, 0.0), [0.0; 4]);
         // A large footprint reads the coarsest level.
-        assert!((t.sample(0.5, 0.5, t.lod(8.0))[0] - 0.5).abs() < 0.01);
+        assert!((t.sample(1.0, 1.0, t.lod(8.0))[0] - 0.5).abs() < 0.01);
     }
 
     #[test]

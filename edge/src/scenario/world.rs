@@ -234,7 +234,12 @@ impl World {
             .map(|k| {
                 let green = shade(style.grass, r.random_range(0.5..0.75));
                 let green = blend(green, [0.12, 0.22, 0.08], 0.5);
-                self.add_sprite(canopy_sprite(noise_seed(&[seed, k]), r.random_range(3.0..5.5), sun, green))
+                self.add_sprite(canopy_sprite(
+                    noise_seed(&[seed, k]),
+                    r.random_range(3.0..5.5),
+                    sun,
+                    green,
+                ))
             })
             .collect();
         let offset = style.road_width / 2.0 + style.sidewalk + 0.8;
@@ -244,9 +249,19 @@ impl World {
                 while along < style.size {
                     if r.random_bool(style.street_trees.clamp(0.0, 1.0)) {
                         let side = if r.random_bool(0.5) { offset } else { -offset };
-                        let position = if vertical { [line + side, along] } else { [along, line + side] };
+                        let position = if vertical {
+                            [line + side, along]
+                        } else {
+                            [along, line + side]
+                        };
                         let sprite = canopies[r.random_range(0..canopies.len())];
-                        self.props.push(Prop { sprite, position, heading: 0.0, above: true, shadow: None });
+                        self.props.push(Prop {
+                            sprite,
+                            position,
+                            heading: 0.0,
+                            above: true,
+                            shadow: None,
+                        });
                     }
                     along += r.random_range(8.0..13.0);
                 }
@@ -254,7 +269,9 @@ impl World {
         }
         // Parked vehicles fill the bays the terrain paints (see `Layout::parking`).
         let bay = 2.6;
-        let looks: Vec<usize> = (0..12).map(|_| self.add_sprite(CarLook::random(&mut r).sprite())).collect();
+        let looks: Vec<usize> = (0..12)
+            .map(|_| self.add_sprite(CarLook::random(&mut r).sprite()))
+            .collect();
         for j in 0..=self.roads_y.len() {
             for i in 0..=self.roads_x.len() {
                 let (x0, x1, y0, y1) = self.layout.block_bounds(i, j);
@@ -267,10 +284,17 @@ impl World {
                     let mut x = x0 + 2.0;
                     while x + bay < x1 {
                         if r.random_bool(style.parked.clamp(0.0, 1.0)) {
-                            let heading = if r.random_bool(0.5) { 1.0 } else { -1.0 } * std::f64::consts::FRAC_PI_2;
+                            let heading =
+                                if r.random_bool(0.5) { 1.0 } else { -1.0 } * std::f64::consts::FRAC_PI_2;
                             let sprite = looks[r.random_range(0..looks.len())];
                             let position = [x + bay / 2.0, y + 2.5 + r.random_range(-0.2..0.2)];
-                            self.props.push(Prop { sprite, position, heading, above: false, shadow: None });
+                            self.props.push(Prop {
+                                sprite,
+                                position,
+                                heading,
+                                above: false,
+                                shadow: None,
+                            });
                         }
                         x += bay;
                     }
@@ -297,7 +321,10 @@ fn nearest(lines: &[f64], v: f64) -> (f64, f64) {
 
 impl Layout {
     fn block_index(&self, x: f64, y: f64) -> (usize, usize) {
-        (self.roads_x.partition_point(|&l| l < x), self.roads_y.partition_point(|&l| l < y))
+        (
+            self.roads_x.partition_point(|&l| l < x),
+            self.roads_y.partition_point(|&l| l < y),
+        )
     }
 
     fn block_use(&self, x: f64, y: f64) -> LandUse {
@@ -310,7 +337,12 @@ impl Layout {
         let edge = self.style.road_width / 2.0 + self.style.sidewalk;
         let lo = |lines: &[f64], k: usize| if k == 0 { -1e4 } else { lines[k - 1] + edge };
         let hi = |lines: &[f64], k: usize| lines.get(k).map_or(1e4, |l| l - edge);
-        (lo(&self.roads_x, i), hi(&self.roads_x, i), lo(&self.roads_y, j), hi(&self.roads_y, j))
+        (
+            lo(&self.roads_x, i),
+            hi(&self.roads_x, i),
+            lo(&self.roads_y, j),
+            hi(&self.roads_y, j),
+        )
     }
 
     /// The terrain colour at `x, y`, shadows of houses and trees included.
@@ -327,7 +359,11 @@ impl Layout {
             let kerb = (dx.min(dy) - hw) < 0.25;
             let slab = (fx / 1.5).fract() < 0.04 || (fy / 1.5).fract() < 0.04;
             let tone = 0.9 + 0.15 * value(self.seed ^ 3, fx * 2.0, fy * 2.0);
-            let c = if kerb { [0.7, 0.7, 0.68] } else { [0.58, 0.57, 0.55] };
+            let c = if kerb {
+                [0.7, 0.7, 0.68]
+            } else {
+                [0.58, 0.57, 0.55]
+            };
             return shade(c, if slab { tone * 0.85 } else { tone });
         }
         let (base, height) = self.block_surface(x, y);
@@ -335,7 +371,10 @@ impl Layout {
             return base;
         }
         let block = self.block_index(x, y);
-        if !matches!(self.uses[block.1 * (self.roads_x.len() + 1) + block.0], LandUse::Residential | LandUse::Park | LandUse::Forest) {
+        if !matches!(
+            self.uses[block.1 * (self.roads_x.len() + 1) + block.0],
+            LandUse::Residential | LandUse::Park | LandUse::Forest
+        ) {
             return base;
         }
         // Shadowed when something tall stands between the point and the sun.
@@ -353,7 +392,9 @@ impl Layout {
     fn road(&self, x: f64, y: f64, dx: f64, dy: f64) -> [f32; 3] {
         let s = &self.style;
         let (fx, fy) = (x as f32, y as f32);
-        let grain = 0.88 + 0.12 * value(self.seed ^ 5, fx * 4.0, fy * 4.0) + 0.12 * fbm(self.seed ^ 6, fx / 9.0, fy / 9.0, 3);
+        let grain = 0.88
+            + 0.12 * value(self.seed ^ 5, fx * 4.0, fy * 4.0)
+            + 0.12 * fbm(self.seed ^ 6, fx / 9.0, fy / 9.0, 3);
         let asphalt = shade([0.24, 0.24, 0.25], grain);
         let hw = s.road_width / 2.0;
         if !s.markings || (dx < hw && dy < hw) {
@@ -386,7 +427,13 @@ impl Layout {
         let bseed = self.seed ^ block.wrapping_mul(0x9e37_79b9);
         let variation = 0.82 + 0.3 * fbm(self.seed ^ 11, fx / 14.0, fy / 14.0, 3);
         let fine = 0.92 + 0.16 * value(self.seed ^ 12, fx * 3.0, fy * 3.0);
-        let grass = shade(s.grass, variation * fine);
+        // Lush and dry patches tens of metres wide, as real lawns and verges have.
+        let dry = ((fbm(self.seed ^ 13, fx / 45.0, fy / 45.0, 3) - 0.45) * 2.5).clamp(0.0, 1.0);
+        let clumps = 0.9 + 0.2 * value(self.seed ^ 14, fx / 1.7, fy / 1.7);
+        let grass = shade(
+            blend(s.grass, [0.5, 0.47, 0.28], dry * 0.7),
+            variation * fine * clumps,
+        );
         match self.uses[block as usize] {
             LandUse::Field => {
                 let angle = lattice(bseed, 1, 0) * std::f32::consts::PI;
@@ -401,7 +448,11 @@ impl Layout {
                 let soil = [0.42, 0.33, 0.24];
                 let tramline = (d.rem_euclid(18.0) - 9.0).abs() < 0.35;
                 let density = 0.55 + 0.45 * fbm(bseed, fx / 25.0, fy / 25.0, 3);
-                let c = if tramline { soil } else { blend(soil, crop, (rows * 0.6 + 0.4) * density) };
+                let c = if tramline {
+                    soil
+                } else {
+                    blend(soil, crop, (rows * 0.6 + 0.4) * density)
+                };
                 (shade(c, fine * (0.9 + 0.2 * variation - 0.1)), 0.0)
             }
             LandUse::Park | LandUse::Residential => self.garden(x, y, bseed, grass),
@@ -410,7 +461,14 @@ impl Layout {
                 let (bx, by) = (x - x0 - 2.0, (y - y0 - 3.0).rem_euclid(12.0));
                 let line = (by < 5.0 && bx.rem_euclid(2.6) < 0.1) || (by - 5.0).abs() < 0.06;
                 let asphalt = shade([0.3, 0.3, 0.31], fine * variation);
-                (if line && bx > 0.0 { [0.8, 0.8, 0.78] } else { asphalt }, 0.0)
+                (
+                    if line && bx > 0.0 {
+                        [0.8, 0.8, 0.78]
+                    } else {
+                        asphalt
+                    },
+                    0.0,
+                )
             }
             LandUse::Dirt => {
                 let ruts = (value(bseed, fx / 3.0, fy / 40.0) - 0.5).abs() < 0.04;
@@ -438,7 +496,14 @@ impl Layout {
                     [0.62, 0.56, 0.42]
                 } else {
                     let ripple = 0.94 + 0.1 * value(bseed, fx * 0.8, fy * 3.0);
-                    shade(blend([0.14, 0.24, 0.26], [0.08, 0.14, 0.16], ((shore - 6.0) / 15.0).min(1.0)), ripple)
+                    shade(
+                        blend(
+                            [0.14, 0.24, 0.26],
+                            [0.08, 0.14, 0.16],
+                            ((shore - 6.0) / 15.0).min(1.0),
+                        ),
+                        ripple,
+                    )
                 };
                 (c, 0.0)
             }
@@ -454,8 +519,12 @@ impl Layout {
         if residential {
             let (u, v, half, h) = self.lot(x, y, i, j, bseed);
             if u.abs() < half[0] && v.abs() < half[1] {
-                let roof = [[0.55, 0.26, 0.18], [0.36, 0.37, 0.4], [0.25, 0.24, 0.25], [0.5, 0.38, 0.28]]
-                    [(h * 4.0) as usize % 4];
+                let roof = [
+                    [0.55, 0.26, 0.18],
+                    [0.36, 0.37, 0.4],
+                    [0.25, 0.24, 0.25],
+                    [0.5, 0.38, 0.28],
+                ][(h * 4.0) as usize % 4];
                 // Gabled along the long side: the slope facing the sun is brighter.
                 let (ridge_dist, toward_sun) = if half[0] > half[1] {
                     (v, v as f32 * -self.style.sun[1])
@@ -465,23 +534,45 @@ impl Layout {
                 let slope = if toward_sun < 0.0 { 1.12 } else { 0.8 };
                 let ridge = if ridge_dist.abs() < 0.15 { 0.85 } else { 1.0 };
                 let tiles = 0.93 + 0.07 * ((ridge_dist as f32 * 9.0).sin());
-                return (shade(roof, slope * ridge * tiles * (0.95 + 0.1 * value(bseed, fx, fy))), HOUSE_HEIGHT);
+                // Every roof weathers differently; eaves are darker.
+                let own = 0.85 + 0.3 * lattice(bseed ^ 0x51, (h * 1e4) as i32, 0);
+                let eave = if (half[0] - u.abs()).min(half[1] - v.abs()) < 0.3 {
+                    0.75
+                } else {
+                    1.0
+                };
+                return (
+                    shade(
+                        roof,
+                        slope * ridge * tiles * own * eave * (0.95 + 0.1 * value(bseed, fx, fy)),
+                    ),
+                    HOUSE_HEIGHT,
+                );
             }
             if u.abs() < 1.4 && v > half[1] {
                 return ([0.52, 0.5, 0.47], 0.0);
             }
         } else {
             // Two meandering gravel paths cross each park.
-            let wave = |a: f32, b: f32, k: i32| (b - 12.0 * (a / 23.0 + lattice(bseed, k, 9) * 6.0).sin()).rem_euclid(47.0);
+            let wave = |a: f32, b: f32, k: i32| {
+                (b - 12.0 * (a / 23.0 + lattice(bseed, k, 9) * 6.0).sin()).rem_euclid(47.0)
+            };
             if wave(fx, fy, 1) < 2.2 || wave(fy, fx, 2) < 2.2 {
-                return (shade([0.6, 0.55, 0.45], 0.9 + 0.2 * value(bseed, fx * 4.0, fy * 4.0)), 0.0);
+                return (
+                    shade([0.6, 0.55, 0.45], 0.9 + 0.2 * value(bseed, fx * 4.0, fy * 4.0)),
+                    0.0,
+                );
             }
         }
         let density = if residential { 0.25 } else { 0.45 };
         match self.crown(x, y, TREE_CELL, density, 2.0..4.5, bseed) {
             Some(hit) => (self.crown_colour(x, y, hit), TREE_HEIGHT),
             None => {
-                let mown = if residential { 1.0 } else { 0.96 + 0.08 * ((fx / 3.0).floor() % 2.0) };
+                let mown = if residential {
+                    1.0
+                } else {
+                    0.96 + 0.08 * ((fx / 3.0).floor() % 2.0)
+                };
                 (shade(grass, mown), 0.0)
             }
         }
@@ -495,7 +586,15 @@ impl Layout {
         let (lx, ly) = ((x - x0) / lot[0], (y - y0) / lot[1]);
         let h = lattice(bseed, lx.floor() as i32, ly.floor() as i32);
         let (u, v) = ((lx.fract() - 0.5) * lot[0], (ly.fract() - 0.5) * lot[1]);
-        (u, v, [lot[0] * (0.28 + 0.1 * h as f64), lot[1] * (0.25 + 0.08 * h as f64)], h)
+        (
+            u,
+            v,
+            [
+                lot[0] * (0.28 + 0.1 * h as f64),
+                lot[1] * (0.25 + 0.08 * h as f64),
+            ],
+            h,
+        )
     }
 
     /// The height of whatever stands at `x, y` (house, tree, or 0), without
@@ -528,7 +627,15 @@ impl Layout {
     /// The tree crown over `x, y` on a jittered lattice of `cell` metres (a
     /// crown in a `density` share of cells): its normalised distance from
     /// the crown's centre, offset direction and tone.
-    fn crown(&self, x: f64, y: f64, cell: f64, density: f32, radius: std::ops::Range<f32>, seed: u32) -> Option<(f32, f32, f32, f32)> {
+    fn crown(
+        &self,
+        x: f64,
+        y: f64,
+        cell: f64,
+        density: f32,
+        radius: std::ops::Range<f32>,
+        seed: u32,
+    ) -> Option<(f32, f32, f32, f32)> {
         let (gx, gy) = ((x / cell).floor() as i32, (y / cell).floor() as i32);
         let mut best: Option<(f32, f32, f32, f32)> = None;
         for cy in gy - 1..=gy + 1 {
@@ -556,7 +663,10 @@ impl Layout {
         let leaves = value(self.seed ^ 21, x as f32 * 3.5, y as f32 * 3.5);
         let clumps = fbm(self.seed ^ 22, x as f32 / 0.9, y as f32 / 0.9, 2);
         let base = blend(shade(s.grass, 0.55), [0.1, 0.2, 0.07], 0.3 + 0.4 * tone);
-        shade(base, (0.8 + 0.45 * lit) * (0.6 + 0.35 * clumps + 0.25 * leaves) * (1.0 - 0.3 * d * d))
+        shade(
+            base,
+            (0.8 + 0.45 * lit) * (0.6 + 0.35 * clumps + 0.25 * leaves) * (1.0 - 0.3 * d * d),
+        )
     }
 }
 

@@ -13,6 +13,7 @@ pub mod detect;
 pub mod geometry;
 pub mod metrics;
 pub mod scenario;
+pub mod segment;
 pub mod sequence;
 pub mod track;
 pub mod train;

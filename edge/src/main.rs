@@ -24,12 +24,14 @@ enum Command {
     Detect(cmd::detect::Args),
     /// Inspect a sequence folder: frames, size, target frames.
     Inspect(cmd::inspect::Args),
-    /// Pretrain a network on rendered data (`pretrain detector`).
+    /// Pretrain a network on rendered data (`pretrain detector`, `pretrain segmenter`).
     Pretrain(cmd::pretrain::Args),
     /// Replay a sequence folder through the tracker with the scripted user.
     Track(cmd::track::Args),
     /// Render a built-in scenario (or all four) into sequence folders.
     Scenario(cmd::scenario::Args),
+    /// The click segmenter on a sequence folder (scored) or on one image.
+    Segment(cmd::segment::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -41,5 +43,6 @@ fn main() -> anyhow::Result<()> {
         Command::Pretrain(args) => cmd::pretrain::run(args),
         Command::Track(args) => cmd::track::run(args),
         Command::Scenario(args) => cmd::scenario::run(args),
+        Command::Segment(args) => cmd::segment::run(args),
     }
 }

@@ -5,6 +5,8 @@ pub mod bench;
 pub mod detect;
 pub mod inspect;
 pub mod pretrain;
+pub mod pretrain_segmenter;
+pub mod segment;
 pub mod track;
 pub mod scenario;
 

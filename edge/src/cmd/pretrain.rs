@@ -1,8 +1,8 @@
-//! `clickbait-edge pretrain detector ...`. `pretrain detector --out
+//! `clickbait-edge pretrain detector|segmenter ...`. `pretrain detector --out
 //! FILE.safetensors [--steps N] [--resume]` pretrains the detector on the
 //! renderer's objectness scenes, with a progress bar and periodic
 //! checkpoints (optimizer state included, so that `--resume` continues where
-//! a run stopped).
+//! a run stopped); `pretrain segmenter` is in [`super::pretrain_segmenter`].
 
 use anyhow::Context;
 use clickbait_edge::detect::{self, SsdConfig};
@@ -24,6 +24,8 @@ pub struct Args {
 enum What {
     /// The SSD detector, class-agnostic, on rendered scenes.
     Detector(DetectorArgs),
+    /// The click segmenter, on rendered object scenes.
+    Segmenter(super::pretrain_segmenter::Args),
 }
 
 /// Arguments of `pretrain detector`.
@@ -70,6 +72,7 @@ struct DetectorArgs {
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.what {
         What::Detector(args) => detector(args),
+        What::Segmenter(args) => super::pretrain_segmenter::run(args),
     }
 }
 

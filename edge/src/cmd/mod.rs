@@ -6,9 +6,9 @@ pub mod detect;
 pub mod inspect;
 pub mod pretrain;
 pub mod pretrain_segmenter;
+pub mod scenario;
 pub mod segment;
 pub mod track;
-pub mod scenario;
 
 /// Prints `value` as the single JSON object a `--json` command writes to stdout.
 pub fn print_json(value: &serde_json::Value) -> anyhow::Result<()> {

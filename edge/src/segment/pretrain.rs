@@ -37,6 +37,10 @@ pub const POOL: usize = 24;
 /// slow part; each scene holds tens of objects).
 pub const REFRESH: u64 = 8;
 
+/// The smallest training window: half the input, since the segmenter's
+/// windows are never smaller than the input.
+pub const MIN_WINDOW: f64 = (INPUT / 2) as f64;
+
 /// Adam's learning rate for pretraining.
 pub const LEARNING_RATE: f64 = 1e-3;
 
@@ -74,8 +78,8 @@ pub fn example(scene: &ObjectScene, rng: &mut impl Rng) -> Option<Example> {
             y as f64 + rng.random_range(0.0..1.0),
         )
     };
-    let side = bbox.w.max(bbox.h) * rng.random_range(0.8f64.ln()..6f64.ln()).exp();
-    let window = Window::around(click, side.max(24.0) as u32, frame);
+    let side = bbox.w.max(bbox.h) * rng.random_range(0.8f64.ln()..16f64.ln()).exp();
+    let window = Window::around(click, side.max(MIN_WINDOW) as u32, frame);
     let mut patch = click_map::crop_resized(&scene.image, &window, INPUT);
     let object = GrayImage::from_fn(window.w, window.h, |x, y| {
         Luma([

@@ -592,7 +592,7 @@ pub fn animal_sprite(rng: &mut impl Rng) -> Sprite {
         _ => (0.8, 0.3, [0.6, 0.45, 0.25], false),  // dog
     };
     let mut p = Painter::new([len + 0.4, wid + 0.3], 40.0);
-    let (hl, hw) = (len as f32 / 2.0, wid as f32 / 2.0);
+    let (hl, hw) = (len / 2.0, wid / 2.0);
     let seed: u32 = rng.random();
     p.fill(
         |u, v| ellipse(u, v, [-0.05 * hl, 0.0], [0.78 * hl, hw]),

@@ -9,6 +9,10 @@ use super::sprite::Sprite;
 use super::world::World;
 use crate::geometry::BBox;
 
+/// A placed sprite's screen-to-texel homography, its footprint (texels per
+/// pixel) and the pixel rectangle `x0, y0, x1, y1` it covers.
+type SpriteMapping = (Mat3, f32, (usize, usize, usize, usize));
+
 /// A frame being composed: linear-light RGB in `[0, 1]` and per-pixel labels
 /// (0 = nothing labelled).
 pub struct Canvas {
@@ -198,7 +202,7 @@ impl Canvas {
         sprite: &Sprite,
         at: Placement,
         extra: [f64; 2],
-    ) -> Option<(Mat3, f32, (usize, usize, usize, usize))> {
+    ) -> Option<SpriteMapping> {
         let ppm = cam.pixels_per_metre(at.position[0], at.position[1]);
         let (s, c) = at.heading.sin_cos();
         let (hu, hv) = (sprite.extent[0] as f64 / 2.0, sprite.extent[1] as f64 / 2.0);

@@ -102,7 +102,7 @@ pub fn develop(canvas: &Canvas, cam: &Camera, e: &Exposure) -> RgbImage {
         // One hash per pixel, split into four uniform bytes: two for the
         // luminance noise (their sum is near-Gaussian), one per chroma channel.
         let bits = (lattice(e.noise_seed, xi, yi) * 16_777_216.0) as u32
-            ^ (lattice(e.noise_seed ^ 0xa5a5, yi, xi) * 256.0) as u32 * 0x0100_0000;
+            ^ ((lattice(e.noise_seed ^ 0xa5a5, yi, xi) * 256.0) as u32 * 0x0100_0000);
         let byte = |k: u32| ((bits >> (8 * k)) & 0xff) as f32 * (1.0 / 255.0);
         let luma_noise = (byte(0) + byte(1) - 1.0) * sigma;
         let p = canvas.rgb[i];

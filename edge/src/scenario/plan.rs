@@ -636,8 +636,7 @@ fn plan_camera(
     let jitter = noise_seed(&[r.random(), 0x1177]);
     let mut cameras = Vec::with_capacity(frames);
     let away_dir = r.random_range(0.0..TAU);
-    for t in 0..frames {
-        let h = altitude[t];
+    for (t, &h) in altitude.iter().enumerate().take(frames) {
         let metres_per_px = h / focal;
         let pose = target.poses[t];
         let prev = target.poses[t.saturating_sub(1)].position;

@@ -517,6 +517,13 @@ fn walk(path: &Path, speed: (f64, f64), frames: usize, r: &mut ChaCha8Rng, jogs:
 
 /// Bridges (cars) or awnings (people) across the target's route, plus trees
 /// overhanging it, so that the target is hidden now and then.
+///
+/// Each occluder stands on the target's route, so how much of the timeline
+/// it hides depends on how far the target travels, not on the occluder count:
+/// a short phase (a 13-second walk of 20 m) is covered end to end by a dozen
+/// of them. So every occluder is budgeted by the frames it hides (the target
+/// within its cover radius), and one that would take the hidden frames past
+/// `recipe.max_hidden` of the timeline is tried elsewhere, then dropped.
 fn place_route_occluders(
     name: ScenarioName,
     recipe: &Recipe,
@@ -528,27 +535,50 @@ fn place_route_occluders(
     if n < 2 {
         return;
     }
+    let budget = (recipe.max_hidden * n as f64).floor() as usize;
+    let mut hidden = vec![false; n];
+    // Frames newly hidden by a cover of `radius` metres at `at`, if the budget allows them.
+    let claim = |hidden: &mut Vec<bool>, at: [f64; 2], radius: f64| -> bool {
+        let new: Vec<usize> = (0..n)
+            .filter(|&t| {
+                let p = target.poses[t].position;
+                !hidden[t] && (p[0] - at[0]).hypot(p[1] - at[1]) < radius
+            })
+            .collect();
+        let used = hidden.iter().filter(|&&h| h).count();
+        if used + new.len() > budget {
+            return false;
+        }
+        for t in new {
+            hidden[t] = true;
+        }
+        true
+    };
     let sun = world.style.sun;
     for k in 0..recipe.route_occluders {
         let t = (n * (2 * k + 1) / (2 * recipe.route_occluders)).min(n - 1);
         let pose = target.poses[t];
-        let (sprite, heading) = match name {
+        let (sprite, heading, cover) = match name {
             ScenarioName::CarChaser => {
                 // A bridge across the road, square to it.
                 let road = (pose.heading / FRAC_PI_2).round() * FRAC_PI_2;
-                (
-                    world.add_sprite(bridge_sprite(r.random_range(8.0..13.0), 40.0)),
-                    road,
-                )
+                let width: f32 = r.random_range(8.0..13.0);
+                (bridge_sprite(width, 40.0), road, f64::from(width) / 2.0)
             }
             ScenarioName::PersonFinder => {
                 let size = [r.random_range(3.0..6.0), r.random_range(3.0..5.0)];
+                let cover = 0.5 * f32::max(size[0], size[1]) as f64;
                 (
-                    world.add_sprite(awning_sprite(r, size)),
+                    awning_sprite(r, size),
                     pose.heading + r.random_range(-0.3..0.3),
+                    cover,
                 )
             }
         };
+        if !claim(&mut hidden, pose.position, cover) {
+            continue;
+        }
+        let sprite = world.add_sprite(sprite);
         world.props.push(Prop {
             sprite,
             position: pose.position,
@@ -559,6 +589,8 @@ fn place_route_occluders(
     }
     let green = [0.16, 0.26, 0.1];
     for k in 0..recipe.route_trees {
+        // The same draws whether or not the tree is kept, so that the camera's
+        // stream (drawn after this) does not depend on the budget.
         let t = r.random_range(0..n);
         let pose = target.poses[t];
         let radius = r.random_range(2.5..5.0)
@@ -570,6 +602,10 @@ fn place_route_occluders(
         let side = radius * r.random_range(0.3..0.9) * if r.random_bool(0.5) { 1.0 } else { -1.0 };
         let (s, c) = pose.heading.sin_cos();
         let position = [pose.position[0] - s * side, pose.position[1] + c * side];
+        // The canopy's edge wobbles between 0.78 and 1.18 of its radius.
+        if !claim(&mut hidden, position, 1.2 * radius) {
+            continue;
+        }
         let sprite = world.add_sprite(canopy_sprite(
             noise_seed(&[k as u64, 0x77ee]),
             radius as f32,
@@ -620,7 +656,8 @@ fn plan_camera(
     let span = frames / recipe.look_aways.max(1);
     if span >= 60 {
         for k in 0..recipe.look_aways {
-            let length = r.random_range(50..90).min(span / 2);
+            // At most a fifth of its stretch, so that short phases keep the target.
+            let length = r.random_range(50..90).min(span / 5);
             let frame = k * span + r.random_range(10..span - length);
             events.push(Event {
                 kind: EventKind::LookAway,

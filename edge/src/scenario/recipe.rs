@@ -30,6 +30,9 @@ pub struct Recipe {
     pub route_occluders: usize,
     /// Extra trees overhanging the route.
     pub route_trees: usize,
+    /// Largest share of the frames the route's occluders and trees may hide
+    /// the target in (occluders past it are dropped).
+    pub max_hidden: f64,
     /// Largest camera tilt from nadir, radians.
     pub max_tilt: f64,
     /// Overall exposure gain.
@@ -79,6 +82,7 @@ impl Recipe {
                 look_aways: 2,
                 route_occluders: if test { 3 } else { 2 },
                 route_trees: if test { 12 } else { 5 },
+                max_hidden: if test { 0.2 } else { 0.12 },
                 max_tilt: 0.35,
                 exposure: if test { 0.9 } else { 1.0 },
                 tint: if test { [1.08, 0.96, 0.82] } else { [1.0, 1.0, 1.0] },
@@ -106,6 +110,7 @@ impl Recipe {
                 look_aways: if test { 2 } else { 1 },
                 route_occluders: if test { 4 } else { 2 },
                 route_trees: if test { 8 } else { 3 },
+                max_hidden: if test { 0.2 } else { 0.12 },
                 max_tilt: 0.3,
                 exposure: if test { 0.9 } else { 1.0 },
                 tint: if test { [1.08, 0.96, 0.82] } else { [1.0, 1.0, 1.0] },

@@ -157,3 +157,42 @@ fn bad_requests_are_refused() {
     };
     assert!(matches!(Scenario::new(spec), Err(ScenarioError::Invalid(_))));
 }
+
+/// Every phase keeps its target on screen and out from under the route's
+/// occluders for at least 40 % of its frames (plan only: projected box at
+/// least 30 % inside the frame and not within an overhead prop's cover).
+/// The short person-finder test phase once had its whole 20 m walk covered.
+#[test]
+fn every_phase_has_its_target_present_often_enough() {
+    for name in ScenarioName::ALL {
+        for phase in Phase::ALL {
+            let spec = ScenarioSpec {
+                detail: 0.02,
+                ..ScenarioSpec::new(name, phase, DEFAULT_SEED)
+            };
+            let s = Scenario::new(spec).expect("valid spec");
+            let (plan, world) = (s.plan(), s.world());
+            let present = (0..spec.frames)
+                .filter(|&i| {
+                    let on_screen = plan.projected_target(world, i, 720, 720).is_some_and(|b| {
+                        b.clip(720.0, 720.0)
+                            .is_some_and(|c| c.w * c.h >= MIN_VISIBLE * b.w * b.h)
+                    });
+                    let p = plan.target.poses[i].position;
+                    let covered = world.props.iter().filter(|q| q.above).any(|q| {
+                        let e = world.sprites[q.sprite].extent;
+                        let cover = 0.35 * f64::from(e[0].min(e[1]));
+                        (q.position[0] - p[0]).hypot(q.position[1] - p[1]) < cover
+                    });
+                    on_screen && !covered
+                })
+                .count();
+            let share = present as f64 / spec.frames as f64;
+            assert!(
+                share >= 0.4,
+                "{name:?} {phase:?}: target present in {present} of {} frames",
+                spec.frames
+            );
+        }
+    }
+}

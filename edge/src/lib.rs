@@ -7,9 +7,12 @@
 //! - [`scenario`]: the procedural aerial renderer (ToOT scenarios and
 //!   pretraining data);
 //! - [`track`]: the `Tracker` interface and Median Flow;
-//! - [`detect`]: the SSD detector; [`train`]: its training and checkpoints.
+//! - [`detect`]: the SSD detector; [`train`]: its training and checkpoints;
+//! - [`segment`]: the click segmenter;
+//! - [`file_error`]: the error type of weights, checkpoints and datasets.
 
 pub mod detect;
+pub mod file_error;
 pub mod geometry;
 pub mod metrics;
 pub mod scenario;

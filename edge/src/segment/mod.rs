@@ -112,15 +112,10 @@ impl Segmenter {
     pub fn load(path: &Path, device: &Device) -> Result<Self, WeightsError> {
         let (tensors, info) = weights::load(path, device)?;
         let varmap = VarMap::new();
-        let net = SegNet::new(VarBuilder::from_varmap(&varmap, DType::F32, device)).map_err(|source| {
-            WeightsError::Tensor {
-                path: path.to_path_buf(),
-                source,
-            }
-        })?;
-        set_weights(&varmap, &tensors).map_err(|message| WeightsError::Invalid {
-            path: path.to_path_buf(),
-            message: format!("does not fit the segmentation network: {message}"),
+        let net = SegNet::new(VarBuilder::from_varmap(&varmap, DType::F32, device))
+            .map_err(WeightsError::tensor(path))?;
+        set_weights(&varmap, &tensors).map_err(|message| {
+            WeightsError::invalid(path, format!("does not fit the segmentation network: {message}"))
         })?;
         Ok(Self::new(net, device.clone(), info))
     }

@@ -227,22 +227,18 @@ impl Pretrainer {
         let (tensors, info) = weights::load(path, device)?;
         let opt = optimizer_path(path);
         let (moments, opt_info) = weights::load(&opt, device)?;
-        let refuse = |path: &Path, message: String| WeightsError::Invalid {
-            path: path.to_path_buf(),
-            message,
-        };
         if opt_info.steps != info.steps {
             let message = format!(
                 "optimizer state of step {}, weights of step {}",
                 opt_info.steps, info.steps
             );
-            return Err(refuse(&opt, message).into());
+            return Err(WeightsError::invalid(&opt, message).into());
         }
-        super::set_weights(&trainer.varmap, &tensors).map_err(|m| refuse(path, m))?;
+        super::set_weights(&trainer.varmap, &tensors).map_err(|m| WeightsError::invalid(path, m))?;
         trainer
             .adam
             .restore(info.steps, &moments)
-            .map_err(|e| refuse(&opt, e.to_string()))?;
+            .map_err(|e| WeightsError::invalid(&opt, e.to_string()))?;
         trainer.rng = ChaCha8Rng::seed_from_u64(seed ^ info.steps);
         trainer.next_scene = POOL as u64 + info.steps / REFRESH;
         trainer.fill_pool();

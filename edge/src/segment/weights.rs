@@ -7,10 +7,11 @@
 //! anything is used, so a torn, corrupt or mismatched file is refused whole.
 
 use super::net::{INPUT, WIDTHS};
+use crate::file_error::{temp_path, FileError};
 use candle_core::{DType, Device, Tensor};
 use std::collections::HashMap;
 use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// The `format` metadata value of this build's files.
 pub const FORMAT: &str = "clickbait-segmenter/1";
@@ -25,41 +26,10 @@ pub struct WeightsInfo {
 }
 
 /// Why a weights file could not be written or read.
-#[derive(Debug, thiserror::Error)]
-pub enum WeightsError {
-    /// The file could not be read or written.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The underlying error.
-        #[source]
-        source: std::io::Error,
-    },
-    /// The file is not this build's segmenter weights, or is damaged.
-    #[error("{path}: {message}")]
-    Invalid {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong.
-        message: String,
-    },
-    /// A tensor operation failed.
-    #[error("{path}: {source}")]
-    Tensor {
-        /// The file.
-        path: PathBuf,
-        /// The underlying error.
-        #[source]
-        source: candle_core::Error,
-    },
-}
+pub type WeightsError = FileError;
 
 fn invalid(path: &Path, message: impl Into<String>) -> WeightsError {
-    WeightsError::Invalid {
-        path: path.to_path_buf(),
-        message: message.into(),
-    }
+    FileError::invalid(path, message)
 }
 
 /// The network shape the metadata records, so weights of another shape are
@@ -87,37 +57,27 @@ fn crc32(tensors: &HashMap<String, Tensor>) -> candle_core::Result<String> {
 /// Writes `tensors` with `info` to `path` atomically (temporary file, then
 /// rename).
 pub fn save(tensors: &HashMap<String, Tensor>, info: &WeightsInfo, path: &Path) -> Result<(), WeightsError> {
-    let tensor_err = |source| WeightsError::Tensor {
-        path: path.to_path_buf(),
-        source,
-    };
     let metadata = HashMap::from([
         ("format".to_string(), FORMAT.to_string()),
         ("shape".to_string(), shape_tag()),
-        ("crc32".to_string(), crc32(tensors).map_err(tensor_err)?),
+        (
+            "crc32".to_string(),
+            crc32(tensors).map_err(FileError::tensor(path))?,
+        ),
         ("steps".to_string(), info.steps.to_string()),
         ("source".to_string(), info.source.clone()),
     ]);
     let bytes = safetensors::serialize(tensors.iter(), Some(metadata))
         .map_err(|e| invalid(path, format!("cannot serialise: {e}")))?;
-    let mut tmp = path.as_os_str().to_os_string();
-    tmp.push(format!(".tmp{}", std::process::id()));
-    let tmp = PathBuf::from(tmp);
-    let io = |p: &Path| {
-        let p = p.to_path_buf();
-        move |source| WeightsError::Io { path: p, source }
-    };
-    fs::write(&tmp, bytes).map_err(io(&tmp))?;
-    fs::rename(&tmp, path).map_err(io(path))
+    let tmp = temp_path(path);
+    fs::write(&tmp, bytes).map_err(FileError::io(&tmp))?;
+    fs::rename(&tmp, path).map_err(FileError::io(path))
 }
 
 /// Reads the weights at `path` onto `device`, checking format, shape tag and
 /// CRC. The caller checks the tensor names and shapes against the network.
 pub fn load(path: &Path, device: &Device) -> Result<(HashMap<String, Tensor>, WeightsInfo), WeightsError> {
-    let bytes = fs::read(path).map_err(|source| WeightsError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let bytes = fs::read(path).map_err(FileError::io(path))?;
     let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| {
         invalid(
             path,
@@ -154,10 +114,7 @@ pub fn load(path: &Path, device: &Device) -> Result<(HashMap<String, Tensor>, We
     };
     let tensors = candle_core::safetensors::load_buffer(&bytes, device)
         .map_err(|e| invalid(path, format!("unreadable tensors: {e}")))?;
-    let crc = crc32(&tensors).map_err(|source| WeightsError::Tensor {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let crc = crc32(&tensors).map_err(FileError::tensor(path))?;
     if &crc != get("crc32")? {
         return Err(invalid(
             path,

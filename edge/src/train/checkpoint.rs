@@ -11,6 +11,7 @@
 use super::adam::AdamParams;
 use super::online::Trainer;
 use crate::detect::{Detector, SsdConfig};
+use crate::file_error::{temp_path, FileError};
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -47,35 +48,7 @@ pub struct OptimizerState {
 }
 
 /// Why a checkpoint could not be written or read.
-#[derive(Debug, thiserror::Error)]
-pub enum CheckpointError {
-    /// A file could not be read or written.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The underlying error.
-        #[source]
-        source: std::io::Error,
-    },
-    /// A file is not what its sidecar or the configuration says.
-    #[error("{path}: {message}")]
-    Invalid {
-        /// The offending file.
-        path: PathBuf,
-        /// What is wrong.
-        message: String,
-    },
-    /// A tensor operation failed.
-    #[error("{path}: {source}")]
-    Tensor {
-        /// The file being written or read.
-        path: PathBuf,
-        /// The underlying error.
-        #[source]
-        source: candle_core::Error,
-    },
-}
+pub type CheckpointError = FileError;
 
 /// The sidecar of weights file `weights` (`NAME.safetensors` -> `NAME.json`).
 pub fn sidecar_path(weights: &Path) -> PathBuf {
@@ -87,27 +60,6 @@ pub fn optimizer_path(weights: &Path) -> PathBuf {
     weights.with_extension("adam.safetensors")
 }
 
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
-    move |source| CheckpointError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
-}
-
-fn tensor_err(path: &Path) -> impl FnOnce(candle_core::Error) -> CheckpointError + '_ {
-    move |source| CheckpointError::Tensor {
-        path: path.to_path_buf(),
-        source,
-    }
-}
-
-fn invalid(path: &Path, message: impl Into<String>) -> CheckpointError {
-    CheckpointError::Invalid {
-        path: path.to_path_buf(),
-        message: message.into(),
-    }
-}
-
 /// 64-bit FNV-1a, hex: detects a torn or swapped file, not an adversary.
 fn fnv1a(bytes: &[u8]) -> String {
     let hash = bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
@@ -116,21 +68,14 @@ fn fnv1a(bytes: &[u8]) -> String {
     format!("{hash:016x}")
 }
 
-/// The temporary name `path` is written under before the rename.
-fn temp_path(path: &Path) -> PathBuf {
-    let mut name = path.file_name().unwrap_or_default().to_os_string();
-    name.push(format!(".tmp{}", std::process::id()));
-    path.with_file_name(name)
-}
-
 /// Writes `tensors` to a temporary file next to `path`; returns it and the hash.
 fn write_tensors(
     tensors: &HashMap<String, Tensor>,
     path: &Path,
 ) -> Result<(PathBuf, String), CheckpointError> {
     let tmp = temp_path(path);
-    candle_core::safetensors::save(tensors, &tmp).map_err(tensor_err(path))?;
-    let hash = fnv1a(&fs::read(&tmp).map_err(io(&tmp))?);
+    candle_core::safetensors::save(tensors, &tmp).map_err(FileError::tensor(path))?;
+    let hash = fnv1a(&fs::read(&tmp).map_err(FileError::io(&tmp))?);
     Ok((tmp, hash))
 }
 
@@ -143,7 +88,7 @@ pub fn save(
     source: &str,
     optimizer: bool,
 ) -> Result<Metadata, CheckpointError> {
-    let weights = trainer.weights().map_err(tensor_err(path))?;
+    let weights = trainer.weights().map_err(FileError::tensor(path))?;
     let mut renames = Vec::new();
     let (tmp, weights_fnv1a) = write_tensors(&weights, path)?;
     renames.push((tmp, path.to_path_buf()));
@@ -169,10 +114,10 @@ pub fn save(
     let side = sidecar_path(path);
     let tmp = temp_path(&side);
     let json = serde_json::to_string_pretty(&meta).expect("metadata serialises");
-    fs::write(&tmp, json + "\n").map_err(io(&tmp))?;
+    fs::write(&tmp, json + "\n").map_err(FileError::io(&tmp))?;
     renames.push((tmp, side));
     for (from, to) in renames {
-        fs::rename(&from, &to).map_err(io(&to))?;
+        fs::rename(&from, &to).map_err(FileError::io(&to))?;
     }
     Ok(meta)
 }
@@ -180,11 +125,11 @@ pub fn save(
 /// Reads the sidecar of `path`.
 pub fn read_metadata(path: &Path) -> Result<Metadata, CheckpointError> {
     let side = sidecar_path(path);
-    let text = fs::read_to_string(&side).map_err(io(&side))?;
-    let meta: Metadata =
-        serde_json::from_str(&text).map_err(|e| invalid(&side, format!("not a checkpoint sidecar: {e}")))?;
+    let text = fs::read_to_string(&side).map_err(FileError::io(&side))?;
+    let meta: Metadata = serde_json::from_str(&text)
+        .map_err(|e| FileError::invalid(&side, format!("not a checkpoint sidecar: {e}")))?;
     if meta.format != FORMAT {
-        return Err(invalid(
+        return Err(FileError::invalid(
             &side,
             format!("format {} (this build reads {FORMAT})", meta.format),
         ));
@@ -198,15 +143,15 @@ fn read_tensors(
     hash: &str,
     device: &Device,
 ) -> Result<HashMap<String, Tensor>, CheckpointError> {
-    let bytes = fs::read(path).map_err(io(path))?;
+    let bytes = fs::read(path).map_err(FileError::io(path))?;
     if fnv1a(&bytes) != hash {
-        return Err(invalid(
+        return Err(FileError::invalid(
             path,
             "contents differ from its sidecar (corrupt, or from another checkpoint)",
         ));
     }
     candle_core::safetensors::load_buffer(&bytes, device)
-        .map_err(|e| invalid(path, format!("not safetensors: {e}")))
+        .map_err(|e| FileError::invalid(path, format!("not safetensors: {e}")))
 }
 
 /// Loads the checkpoint at `path` into a trainer on `device` (weights, round
@@ -221,7 +166,7 @@ pub fn load_trainer(
     let meta = read_metadata(path)?;
     let side = sidecar_path(path);
     let config = SsdConfig::from_name(&meta.config)
-        .ok_or_else(|| invalid(&side, format!("unknown configuration {:?}", meta.config)))?;
+        .ok_or_else(|| FileError::invalid(&side, format!("unknown configuration {:?}", meta.config)))?;
     let weights = read_tensors(path, &meta.weights_fnv1a, device)?;
     let moments = match &meta.optimizer {
         Some(opt) => Some((
@@ -230,16 +175,16 @@ pub fn load_trainer(
         )),
         None => None,
     };
-    let mut trainer = Trainer::new(config, device, params, seed).map_err(tensor_err(path))?;
+    let mut trainer = Trainer::new(config, device, params, seed).map_err(FileError::tensor(path))?;
     trainer
         .set_weights(&weights)
-        .map_err(|e| invalid(path, format!("does not fit {config}: {e}")))?;
+        .map_err(|e| FileError::invalid(path, format!("does not fit {config}: {e}")))?;
     if let Some((steps, moments)) = moments {
         let opt = optimizer_path(path);
         trainer
             .adam_mut()
             .restore(steps, &moments)
-            .map_err(|e| invalid(&opt, e.to_string()))?;
+            .map_err(|e| FileError::invalid(&opt, e.to_string()))?;
     }
     trainer.set_rounds(meta.rounds);
     Ok(trainer)
@@ -248,7 +193,7 @@ pub fn load_trainer(
 /// Loads the checkpoint at `path` for inference on `device`.
 pub fn load_detector(path: &Path, device: &Device) -> Result<Detector, CheckpointError> {
     let trainer = load_trainer(path, device, AdamParams::default(), 0)?;
-    trainer.snapshot().map_err(tensor_err(path))
+    trainer.snapshot().map_err(FileError::tensor(path))
 }
 
 #[cfg(test)]

@@ -5,31 +5,13 @@
 //! out, as SSD's training does.
 
 use super::augment::Sample;
+use crate::file_error::FileError;
 use crate::geometry::BBox;
 use std::fs;
 use std::path::{Path, PathBuf};
 
 /// Why a VOC folder or one of its files could not be read.
-#[derive(Debug, thiserror::Error)]
-pub enum VocError {
-    /// A file could not be read.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The underlying error.
-        #[source]
-        source: std::io::Error,
-    },
-    /// An annotation or image is malformed.
-    #[error("{path}: {message}")]
-    Invalid {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong.
-        message: String,
-    },
-}
+pub type VocError = FileError;
 
 /// A VOC folder's training images.
 #[derive(Clone, Debug)]
@@ -43,16 +25,10 @@ impl VocSet {
     pub fn open(dir: impl AsRef<Path>) -> Result<Self, VocError> {
         let dir = dir.as_ref().to_path_buf();
         let list = dir.join("ImageSets/Main/trainval.txt");
-        let text = fs::read_to_string(&list).map_err(|source| VocError::Io {
-            path: list.clone(),
-            source,
-        })?;
+        let text = fs::read_to_string(&list).map_err(FileError::io(&list))?;
         let ids: Vec<String> = text.split_whitespace().map(str::to_string).collect();
         if ids.is_empty() {
-            return Err(VocError::Invalid {
-                path: list,
-                message: "lists no images".into(),
-            });
+            return Err(FileError::invalid(&list, "lists no images"));
         }
         Ok(Self { dir, ids })
     }
@@ -71,17 +47,11 @@ impl VocSet {
     pub fn sample(&self, index: usize) -> Result<Sample, VocError> {
         let id = &self.ids[index % self.ids.len()];
         let xml = self.dir.join("Annotations").join(format!("{id}.xml"));
-        let text = fs::read_to_string(&xml).map_err(|source| VocError::Io {
-            path: xml.clone(),
-            source,
-        })?;
-        let boxes = parse_annotation(&text).map_err(|message| VocError::Invalid { path: xml, message })?;
+        let text = fs::read_to_string(&xml).map_err(FileError::io(&xml))?;
+        let boxes = parse_annotation(&text).map_err(|message| FileError::invalid(&xml, message))?;
         let jpg = self.dir.join("JPEGImages").join(format!("{id}.jpg"));
         let image = image::open(&jpg)
-            .map_err(|e| VocError::Invalid {
-                path: jpg,
-                message: e.to_string(),
-            })?
+            .map_err(|e| FileError::invalid(&jpg, e.to_string()))?
             .to_rgb8();
         Ok(Sample { image, boxes })
     }

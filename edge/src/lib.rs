@@ -7,10 +7,12 @@
 //! - [`scenario`]: the procedural aerial renderer (ToOT scenarios and
 //!   pretraining data);
 //! - [`track`]: the `Tracker` interface and Median Flow;
-//! - [`detect`]: the SSD detector; [`train`]: its training and checkpoints.
+//! - [`detect`]: the SSD detector; [`train`]: its training and checkpoints;
+//! - [`kernels`]: fast CPU ops (convolution, pooling, Adam) for candle.
 
 pub mod detect;
 pub mod geometry;
+pub mod kernels;
 pub mod metrics;
 pub mod scenario;
 pub mod segment;

@@ -1,8 +1,10 @@
 //! The tensor operations the detector spends its time in, in one place so
-//! that faster kernels (issue 5: custom CPU ops with forward and backward)
-//! replace candle's reference ops here and nowhere else. Every function must
-//! stay differentiable and work on any device.
+//! that the models need not know which implementation runs them: on the CPU
+//! the [`crate::kernels`] (custom ops with forward and backward), elsewhere
+//! (CUDA) and inside [`kernels::with_reference_ops`] candle's own ops. Every
+//! function stays differentiable and works on any device.
 
+use crate::kernels::{self, max_pool::PoolGeometry};
 use candle_core::{Result, Tensor};
 
 /// Convolution geometry (square kernels, the same on both axes).
@@ -28,7 +30,32 @@ impl ConvGeometry {
 /// Dense 2-d convolution: `x` (N, C, H, W), `weight` (O, C, k, k), optional
 /// `bias` (O) -> (N, O, H', W').
 pub fn conv2d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, g: ConvGeometry) -> Result<Tensor> {
-    let y = x.conv2d(weight, g.padding, g.stride, g.dilation, 1)?;
+    let y = if kernels::serve(x.device()) {
+        kernels::conv2d::conv2d(x, weight, g)?
+    } else {
+        x.conv2d(weight, g.padding, g.stride, g.dilation, 1)?
+    };
+    add_bias(y, bias)
+}
+
+/// Depthwise 2-d convolution (one filter per channel): `x` (N, C, H, W),
+/// `weight` (C, 1, k, k), optional `bias` (C) -> (N, C, H', W').
+pub fn depthwise_conv2d(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: Option<&Tensor>,
+    g: ConvGeometry,
+) -> Result<Tensor> {
+    let y = if kernels::serve(x.device()) {
+        kernels::depthwise::depthwise_conv2d(x, weight, g)?
+    } else {
+        x.conv2d(weight, g.padding, g.stride, g.dilation, x.dim(1)?)?
+    };
+    add_bias(y, bias)
+}
+
+/// `y` (N, O, H, W) plus a per-channel `bias` (O), if any.
+fn add_bias(y: Tensor, bias: Option<&Tensor>) -> Result<Tensor> {
     match bias {
         Some(b) => y.broadcast_add(&b.reshape((1, (), 1, 1))?),
         None => Ok(y),
@@ -36,18 +63,44 @@ pub fn conv2d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, g: ConvGeometr
 }
 
 /// Max pooling over `kernel x kernel` windows at `stride`, with `padding`
-/// cells of `-inf` on each side and, with `ceil`, one more at the bottom and
-/// right when the windows would not cover the input (Caffe's ceil mode).
-///
-/// Candle's pool has a backward pass only when kernel == stride; other
-/// windows (SSD's 3x3 stride-1 pool5) are built from differentiable ops: the
-/// maximum over the `kernel^2` shifted views of the padded input.
+/// cells of `-inf` on each side and, with `ceil`, as many more at the bottom
+/// and right as a last window needs where the windows would not cover the
+/// input (Caffe's ceil mode).
 pub fn max_pool2d(x: &Tensor, kernel: usize, stride: usize, padding: usize, ceil: bool) -> Result<Tensor> {
+    if kernels::serve(x.device()) {
+        let geometry = PoolGeometry {
+            kernel,
+            stride,
+            padding,
+            ceil,
+        };
+        return kernels::max_pool::max_pool2d(x, geometry);
+    }
+    reference_max_pool2d(x, kernel, stride, padding, ceil)
+}
+
+/// [`max_pool2d`] from candle's differentiable ops: for kernel == stride the
+/// maximum over each window's axes (candle's own pool scales its gradient by
+/// 1 / kernel^2), for stride 1 (SSD's 3x3 pool5) the maximum over the
+/// `kernel^2` shifted views of the padded input.
+fn reference_max_pool2d(
+    x: &Tensor,
+    kernel: usize,
+    stride: usize,
+    padding: usize,
+    ceil: bool,
+) -> Result<Tensor> {
     let (_, _, h, w) = x.dims4()?;
-    let extra = |n: usize| usize::from(ceil && (n + 2 * padding - kernel) % stride != 0);
+    let extra = |n: usize| match (n + 2 * padding - kernel) % stride {
+        r if ceil && r != 0 => stride - r,
+        _ => 0,
+    };
     let x = pad_neg_inf(x, padding, padding + extra(h), padding, padding + extra(w))?;
     if kernel == stride {
-        return x.max_pool2d(kernel);
+        let (n, c, ph, pw) = x.dims4()?;
+        let (oh, ow) = (ph / kernel, pw / kernel);
+        let windows = x.narrow(2, 0, oh * kernel)?.narrow(3, 0, ow * kernel)?;
+        return windows.reshape((n, c, oh, kernel, ow, kernel))?.max(5)?.max(3);
     }
     if stride != 1 {
         candle_core::bail!("max_pool2d: kernel {kernel} with stride {stride} is not supported");
@@ -137,6 +190,27 @@ mod tests {
             [6.0, 8.0, 9.0, 16.0, 18.0, 19.0, 21.0, 23.0, 24.0]
         );
         assert_eq!(max_pool2d(&x, 2, 2, 0, false)?.dims(), [1, 1, 2, 2]);
+        Ok(())
+    }
+
+    #[test]
+    fn pool_kernel_matches_the_reference_ops_with_gradients() -> Result<()> {
+        let dev = Device::Cpu;
+        // Distinct values, so that both pick the same maximum in each window.
+        let data: Vec<f32> = (0..2 * 3 * 9 * 11).map(|i| ((i * 89) % 197) as f32).collect();
+        let x = Var::from_vec(data, (2, 3, 9, 11), &dev)?;
+        for (kernel, stride, padding, ceil) in [(3, 1, 1, false), (2, 2, 0, true), (3, 3, 0, true)] {
+            let run = || -> Result<(Vec<f32>, Vec<f32>)> {
+                let y = max_pool2d(x.as_tensor(), kernel, stride, padding, ceil)?;
+                let r = Tensor::arange(0f32, y.elem_count() as f32, &dev)?.reshape(y.shape())?;
+                let grads = (&y * r)?.sum_all()?.backward()?;
+                let g = grads.get(&x).expect("gradient").flatten_all()?.to_vec1()?;
+                Ok((y.flatten_all()?.to_vec1()?, g))
+            };
+            let ours = run()?;
+            let reference = kernels::with_reference_ops(run)?;
+            assert_eq!(ours, reference, "kernel {kernel} stride {stride} ceil {ceil}");
+        }
         Ok(())
     }
 

@@ -1,8 +1,9 @@
 //! Adam (Kingma & Ba 2015) over a [`VarMap`], with its moments open for
 //! checkpoints (candle's `AdamW` keeps them private). The update is candle's
-//! `AdamW` with no weight decay; a fused kernel replaces [`Adam::step`]'s
-//! body on CPU (issue 5).
+//! `AdamW` with no weight decay; on the CPU it runs as in-place kernels
+//! ([`crate::kernels::adam`]), elsewhere as candle's ops.
 
+use crate::kernels::{self, adam::MomentUpdate, adam::ParamUpdate};
 use candle_core::backprop::GradStore;
 use candle_core::{Result, Tensor, Var};
 use candle_nn::VarMap;
@@ -99,12 +100,37 @@ impl Adam {
         let (scale_m, scale_v) = (1.0 / (1.0 - beta1.powi(t)), 1.0 / (1.0 - beta2.powi(t)));
         for slot in &self.slots {
             let Some(g) = grads.get(&slot.var) else { continue };
-            let m = ((slot.m.as_tensor() * beta1)? + (g * (1.0 - beta1))?)?;
-            let v = ((slot.v.as_tensor() * beta2)? + (g.sqr()? * (1.0 - beta2))?)?;
-            let update = ((&m * scale_m)? / ((&v * scale_v)?.sqrt()? + eps)?)?;
-            slot.var.set(&(slot.var.as_tensor() - (update * lr)?)?)?;
-            slot.m.set(&m)?;
-            slot.v.set(&v)?;
+            if kernels::serve(slot.var.device()) {
+                let g = g.contiguous()?;
+                slot.m.inplace_op2(
+                    &g,
+                    &MomentUpdate {
+                        decay: beta1,
+                        squared: false,
+                    },
+                )?;
+                slot.v.inplace_op2(
+                    &g,
+                    &MomentUpdate {
+                        decay: beta2,
+                        squared: true,
+                    },
+                )?;
+                let update = ParamUpdate {
+                    lr: lr as f32,
+                    scale_m: scale_m as f32,
+                    scale_v: scale_v as f32,
+                    eps: eps as f32,
+                };
+                slot.var.inplace_op3(&slot.m, &slot.v, &update)?;
+            } else {
+                let m = ((slot.m.as_tensor() * beta1)? + (g * (1.0 - beta1))?)?;
+                let v = ((slot.v.as_tensor() * beta2)? + (g.sqr()? * (1.0 - beta2))?)?;
+                let update = ((&m * scale_m)? / ((&v * scale_v)?.sqrt()? + eps)?)?;
+                slot.var.set(&(slot.var.as_tensor() - (update * lr)?)?)?;
+                slot.m.set(&m)?;
+                slot.v.set(&v)?;
+            }
         }
         Ok(())
     }
@@ -174,8 +200,34 @@ mod tests {
         (w - target)?.sqr()?.sum_all()
     }
 
+    /// Five steps of `adam` on the quadratic over `varmap`; the variable after.
+    fn five_steps(varmap: &VarMap, adam: &mut Adam) -> Result<Vec<f32>> {
+        for _ in 0..5 {
+            adam.backward_step(&quadratic(varmap)?)?;
+        }
+        varmap.all_vars()[0].to_vec1()
+    }
+
     #[test]
-    fn matches_candles_adamw_without_decay() -> Result<()> {
+    fn kernels_match_the_reference_ops() -> Result<()> {
+        let (ours, theirs) = (VarMap::new(), VarMap::new());
+        quadratic(&ours)?;
+        quadratic(&theirs)?;
+        let params = AdamParams {
+            lr: 0.1,
+            ..Default::default()
+        };
+        let a = five_steps(&ours, &mut Adam::new(&ours, params)?)?;
+        let b = kernels::with_reference_ops(|| five_steps(&theirs, &mut Adam::new(&theirs, params)?))?;
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() < 1e-6, "{a:?} vs {b:?}");
+        }
+        assert_ne!(a, [1.0; 3]);
+        Ok(())
+    }
+
+    #[test]
+    fn reference_ops_match_candles_adamw_without_decay() -> Result<()> {
         let (ours, theirs) = (VarMap::new(), VarMap::new());
         quadratic(&ours)?;
         quadratic(&theirs)?;
@@ -192,10 +244,13 @@ mod tests {
             weight_decay: 0.0,
         };
         let mut adamw = AdamW::new(theirs.all_vars(), reference)?;
-        for _ in 0..5 {
-            adam.backward_step(&quadratic(&ours)?)?;
-            adamw.backward_step(&quadratic(&theirs)?)?;
-        }
+        kernels::with_reference_ops(|| -> Result<()> {
+            for _ in 0..5 {
+                adam.backward_step(&quadratic(&ours)?)?;
+                adamw.backward_step(&quadratic(&theirs)?)?;
+            }
+            Ok(())
+        })?;
         let a: Vec<f32> = ours.all_vars()[0].to_vec1()?;
         let b: Vec<f32> = theirs.all_vars()[0].to_vec1()?;
         assert_eq!(a, b);

@@ -1,0 +1,532 @@
+//! Dense 2-d convolution, NCHW, as matrix products over unfolded input
+//! (im2col), a band of output rows at a time so that the unfolded band stays
+//! in cache and bands of one image can run on different threads.
+//!
+//! For image `n`, with `cols` the unfolded input (one row per input channel
+//! and kernel tap, one column per output pixel) and `W` the weights as an
+//! `O x (C k k)` matrix:
+//! - forward: `y_n = W cols`;
+//! - input gradient: `cols' = W^T dy_n`, folded back (col2im) onto `dx_n`;
+//! - weight gradient: `dW = sum_n dy_n cols^T`.
+//!
+//! Pointwise convolutions (1x1, stride 1, no padding) skip the unfolding:
+//! the image already is `cols`.
+
+use super::matmul::{matmul, matmul_unchecked, parallelism_for, MatRef};
+use super::{dims4, f32_slice, threads, KernelError};
+use crate::detect::ops::ConvGeometry;
+use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+use std::ops::Range;
+
+const OP: &str = "conv2d";
+
+/// Bytes of unfolded input a band aims at: about half of a core's L2 cache,
+/// leaving room for the weights' packed panels.
+const BAND_BYTES: usize = 512 * 1024;
+
+/// Dense convolution `x (N, C, H, W)` by `w (O, C, k, k)` -> `(N, O, H', W')`,
+/// without bias, as a differentiable candle op (both gradients).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Conv2d(pub ConvGeometry);
+
+/// Applies [`Conv2d`] (any layout in; contiguous copies are made if needed).
+pub fn conv2d(x: &Tensor, w: &Tensor, geometry: ConvGeometry) -> Result<Tensor> {
+    x.contiguous()?.apply_op2(&w.contiguous()?, Conv2d(geometry))
+}
+
+impl CustomOp2 for Conv2d {
+    fn name(&self) -> &'static str {
+        OP
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let shape = ConvShape::new(dims4(OP, "input", l1)?, dims4(OP, "weight", l2)?, self.0)?;
+        let (x, w) = (f32_slice(OP, "input", s1, l1)?, f32_slice(OP, "weight", s2, l2)?);
+        let mut y = vec![0.0; shape.output_dims().iter().product()];
+        shape.forward(x, w, &mut y);
+        Ok((CpuStorage::F32(y), Shape::from_dims(&shape.output_dims())))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _y: &Tensor,
+        dy: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let dy = dy.contiguous()?;
+        // The network's input image needs no gradient: skip the first layer's col2im.
+        let dx = x
+            .track_op()
+            .then(|| dy.apply_op2_no_bwd(w, &InputGrad(self.0, x.dims4()?.into())))
+            .transpose()?;
+        let dw = w
+            .track_op()
+            .then(|| x.apply_op2_no_bwd(&dy, &WeightGrad(self.0, w.dims4()?.into())))
+            .transpose()?;
+        Ok((dx, dw))
+    }
+}
+
+/// `(dy, w) -> dx` for an input of the given dimensions.
+struct InputGrad(ConvGeometry, [usize; 4]);
+
+impl CustomOp2 for InputGrad {
+    fn name(&self) -> &'static str {
+        "conv2d-input-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let shape = ConvShape::new(self.1, dims4(OP, "weight", l2)?, self.0)?;
+        shape.check_output(l1)?;
+        let (dy, w) = (
+            f32_slice(OP, "output gradient", s1, l1)?,
+            f32_slice(OP, "weight", s2, l2)?,
+        );
+        let mut dx = vec![0.0; self.1.iter().product()];
+        shape.input_grad(dy, w, &mut dx);
+        Ok((CpuStorage::F32(dx), Shape::from_dims(&self.1)))
+    }
+}
+
+/// `(x, dy) -> dw` for weights of the given dimensions.
+struct WeightGrad(ConvGeometry, [usize; 4]);
+
+impl CustomOp2 for WeightGrad {
+    fn name(&self) -> &'static str {
+        "conv2d-weight-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let shape = ConvShape::new(dims4(OP, "input", l1)?, self.1, self.0)?;
+        shape.check_output(l2)?;
+        let (x, dy) = (
+            f32_slice(OP, "input", s1, l1)?,
+            f32_slice(OP, "output gradient", s2, l2)?,
+        );
+        let mut dw = vec![0.0; self.1.iter().product()];
+        shape.weight_grad(x, dy, &mut dw);
+        Ok((CpuStorage::F32(dw), Shape::from_dims(&self.1)))
+    }
+}
+
+/// The sizes of one convolution, and its loops.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct ConvShape {
+    batch: usize,
+    channels: usize,
+    height: usize,
+    width: usize,
+    out_channels: usize,
+    out_height: usize,
+    out_width: usize,
+    geometry: ConvGeometry,
+}
+
+impl ConvShape {
+    /// The convolution of an input of dimensions `x` by weights `w`.
+    pub(super) fn new(
+        x: [usize; 4],
+        w: [usize; 4],
+        geometry: ConvGeometry,
+    ) -> std::result::Result<Self, KernelError> {
+        let [batch, channels, height, width] = x;
+        let k = geometry.kernel;
+        if w[1..] != [channels, k, k] {
+            return Err(KernelError::Shape {
+                op: OP,
+                operand: "weight",
+                got: w.to_vec(),
+                expected: format!("(out, {channels}, {k}, {k})"),
+            });
+        }
+        let reach = geometry.dilation * (k - 1) + 1;
+        if height + 2 * geometry.padding < reach
+            || width + 2 * geometry.padding < reach
+            || geometry.stride == 0
+        {
+            return Err(KernelError::Shape {
+                op: OP,
+                operand: "input",
+                got: x.to_vec(),
+                expected: format!("sides of at least {reach} with padding {}", geometry.padding),
+            });
+        }
+        Ok(Self {
+            batch,
+            channels,
+            height,
+            width,
+            out_channels: w[0],
+            out_height: geometry.output_size(height),
+            out_width: geometry.output_size(width),
+            geometry,
+        })
+    }
+
+    /// (N, O, H', W').
+    pub(super) fn output_dims(&self) -> [usize; 4] {
+        [self.batch, self.out_channels, self.out_height, self.out_width]
+    }
+
+    /// Checks that an output gradient has the output's dimensions.
+    fn check_output(&self, layout: &Layout) -> std::result::Result<(), KernelError> {
+        if layout.dims() == self.output_dims() {
+            return Ok(());
+        }
+        Err(KernelError::Shape {
+            op: OP,
+            operand: "output gradient",
+            got: layout.dims().to_vec(),
+            expected: format!("{:?}", self.output_dims()),
+        })
+    }
+
+    pub(super) fn in_plane(&self) -> usize {
+        self.height * self.width
+    }
+
+    pub(super) fn out_plane(&self) -> usize {
+        self.out_height * self.out_width
+    }
+
+    /// Rows of the unfolded input: one per channel and kernel tap.
+    fn unfolded_rows(&self) -> usize {
+        self.channels * self.geometry.kernel * self.geometry.kernel
+    }
+
+    fn pointwise(&self) -> bool {
+        let g = self.geometry;
+        g.kernel == 1 && g.stride == 1 && g.padding == 0
+    }
+
+    /// Output rows per band: few enough for [`BAND_BYTES`], and at least
+    /// `min_bands` bands per image where the rows allow.
+    fn band_rows(&self, min_bands: usize) -> usize {
+        let row_bytes = self.unfolded_rows() * self.out_width * std::mem::size_of::<f32>();
+        let for_cache = BAND_BYTES / row_bytes.max(1);
+        let for_threads = self.out_height.div_ceil(min_bands.max(1));
+        for_cache.min(for_threads).max(1)
+    }
+
+    /// The bands of `rows` output rows, top to bottom.
+    fn bands(&self, rows: usize) -> impl Iterator<Item = Range<usize>> {
+        let height = self.out_height;
+        (0..height)
+            .step_by(rows)
+            .map(move |start| start..(start + rows).min(height))
+    }
+
+    /// Calls `visit(unfolded_row, column, input, len)` for every run of
+    /// output pixels in `rows` whose input pixels for `unfolded_row` lie
+    /// inside the image: column `column + i` of the band (row-major over its
+    /// pixels) reads input element `input + i * stride` of the image.
+    /// Pixels not visited read zero padding.
+    pub(super) fn for_each_run(&self, rows: Range<usize>, mut visit: impl FnMut(usize, usize, usize, usize)) {
+        let ConvGeometry {
+            kernel,
+            stride,
+            padding,
+            dilation,
+        } = self.geometry;
+        for c in 0..self.channels {
+            for ky in 0..kernel {
+                let (y_lo, y_hi) = inside(self.out_height, self.height, stride, ky * dilation, padding);
+                let band = rows.start.max(y_lo)..rows.end.min(y_hi);
+                for kx in 0..kernel {
+                    let (x_lo, x_hi) = inside(self.out_width, self.width, stride, kx * dilation, padding);
+                    if x_lo == x_hi {
+                        continue;
+                    }
+                    let row = (c * kernel + ky) * kernel + kx;
+                    for oy in band.clone() {
+                        let iy = oy * stride + ky * dilation - padding;
+                        let ix = x_lo * stride + kx * dilation - padding;
+                        let column = (oy - rows.start) * self.out_width + x_lo;
+                        visit(
+                            row,
+                            column,
+                            c * self.in_plane() + iy * self.width + ix,
+                            x_hi - x_lo,
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// The unfolded input of output rows `rows` of image `x`, as a
+    /// `unfolded_rows x pixels` matrix: a view of `x` for pointwise
+    /// convolutions, else unfolded into `scratch`.
+    fn columns<'a>(&self, x: &'a [f32], rows: Range<usize>, scratch: &'a mut Vec<f32>) -> MatRef<'a> {
+        let pixels = rows.len() * self.out_width;
+        if self.pointwise() {
+            return MatRef::strided(
+                &x[rows.start * self.width..],
+                self.channels,
+                pixels,
+                self.in_plane(),
+            );
+        }
+        let cols = sized(scratch, self.unfolded_rows() * pixels);
+        cols.fill(0.0);
+        let stride = self.geometry.stride;
+        self.for_each_run(rows, |row, column, input, len| {
+            let dst = &mut cols[row * pixels + column..][..len];
+            if stride == 1 {
+                dst.copy_from_slice(&x[input..][..len]);
+            } else {
+                dst.iter_mut()
+                    .zip(x[input..].iter().step_by(stride))
+                    .for_each(|(d, s)| *d = *s);
+            }
+        });
+        MatRef::new(cols, self.unfolded_rows(), pixels)
+    }
+
+    /// `y = conv(x, w)`; tasks are (image, band) pairs.
+    fn forward(&self, x: &[f32], w: &[f32], y: &mut [f32]) {
+        let rows = self.band_rows(threads().div_ceil(self.batch));
+        let bands = self.out_height.div_ceil(rows);
+        let tasks = self.batch * bands;
+        let weights = MatRef::new(w, self.out_channels, self.unfolded_rows());
+        let parallelism = parallelism_for(tasks);
+        let y = SharedOutput(y.as_mut_ptr());
+        (0..tasks)
+            .into_par_iter()
+            .for_each_init(Vec::new, |scratch, task| {
+                let (n, band) = (task / bands, task % bands);
+                let band = band * rows..((band + 1) * rows).min(self.out_height);
+                let image = &x[n * self.channels * self.in_plane()..][..self.channels * self.in_plane()];
+                let start = n * self.out_channels * self.out_plane() + band.start * self.out_width;
+                let cols = self.columns(image, band, scratch);
+                // SAFETY: `y` holds the whole output; task (n, band) alone writes
+                // the band's pixels of image n's output channels (out_channels
+                // rows of cols.cols elements, out_plane apart, from `start`).
+                unsafe { matmul_unchecked(y.at(start), self.out_plane(), weights, cols, false, parallelism) }
+            });
+    }
+
+    /// `dx` (zeroed) += the input gradient of `dy`; one task per image.
+    fn input_grad(&self, dy: &[f32], w: &[f32], dx: &mut [f32]) {
+        let rows = self.band_rows(1);
+        let weights_t = MatRef::new(w, self.out_channels, self.unfolded_rows()).t();
+        let parallelism = parallelism_for(self.batch);
+        let stride = self.geometry.stride;
+        dx.par_chunks_mut(self.channels * self.in_plane())
+            .zip(dy.par_chunks(self.out_channels * self.out_plane()))
+            .for_each_init(Vec::new, |scratch, (dx, dy)| {
+                for band in self.bands(rows) {
+                    let pixels = band.len() * self.out_width;
+                    let dy = MatRef::strided(
+                        &dy[band.start * self.out_width..],
+                        self.out_channels,
+                        pixels,
+                        self.out_plane(),
+                    );
+                    if self.pointwise() {
+                        let dx = &mut dx[band.start * self.width..];
+                        matmul(dx, self.in_plane(), weights_t, dy, false, parallelism);
+                        continue;
+                    }
+                    let cols = sized(scratch, self.unfolded_rows() * pixels);
+                    matmul(cols, pixels, weights_t, dy, false, parallelism);
+                    self.for_each_run(band, |row, column, input, len| {
+                        let src = &cols[row * pixels + column..][..len];
+                        dx[input..]
+                            .iter_mut()
+                            .step_by(stride)
+                            .zip(src)
+                            .for_each(|(d, s)| *d += s);
+                    });
+                }
+            });
+    }
+
+    /// `dw` = the weight gradient of `dy`; one partial sum per image, added
+    /// in image order so that the result does not depend on scheduling.
+    fn weight_grad(&self, x: &[f32], dy: &[f32], dw: &mut [f32]) {
+        let rows = self.band_rows(1);
+        let parallelism = parallelism_for(self.batch);
+        let mut partials = vec![0.0; self.batch * dw.len()];
+        partials
+            .par_chunks_mut(dw.len())
+            .zip(x.par_chunks(self.channels * self.in_plane()))
+            .zip(dy.par_chunks(self.out_channels * self.out_plane()))
+            .for_each_init(Vec::new, |scratch, ((dw, x), dy)| {
+                for (i, band) in self.bands(rows).enumerate() {
+                    let pixels = band.len() * self.out_width;
+                    let dy = MatRef::strided(
+                        &dy[band.start * self.out_width..],
+                        self.out_channels,
+                        pixels,
+                        self.out_plane(),
+                    );
+                    let cols = self.columns(x, band, scratch);
+                    matmul(dw, self.unfolded_rows(), dy, cols.t(), i > 0, parallelism);
+                }
+            });
+        for partial in partials.chunks(dw.len()) {
+            dw.iter_mut().zip(partial).for_each(|(d, p)| *d += p);
+        }
+    }
+}
+
+/// Output positions `lo..hi` (of `outputs`) whose input position
+/// `o * stride + offset - padding` lies inside `0..input`.
+pub(super) fn inside(
+    outputs: usize,
+    input: usize,
+    stride: usize,
+    offset: usize,
+    padding: usize,
+) -> (usize, usize) {
+    let hi = (input + padding)
+        .saturating_sub(offset)
+        .div_ceil(stride)
+        .min(outputs);
+    let lo = padding.saturating_sub(offset).div_ceil(stride).min(hi);
+    (lo, hi)
+}
+
+/// The first `len` elements of `scratch`, grown if needed (contents stale).
+pub(super) fn sized(scratch: &mut Vec<f32>, len: usize) -> &mut [f32] {
+    if scratch.len() < len {
+        scratch.resize(len, 0.0);
+    }
+    &mut scratch[..len]
+}
+
+/// The output buffer, shared by tasks that write disjoint parts of it.
+#[derive(Clone, Copy)]
+struct SharedOutput(*mut f32);
+
+// SAFETY: only `forward` builds one, and its tasks write disjoint elements.
+unsafe impl Send for SharedOutput {}
+unsafe impl Sync for SharedOutput {}
+
+impl SharedOutput {
+    /// The element `offset` past the start.
+    fn at(self, offset: usize) -> *mut f32 {
+        self.0.wrapping_add(offset)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::testing::{assert_close, check_against_finite_differences, gradients, uniform};
+    use super::*;
+
+    fn geometry(kernel: usize, stride: usize, padding: usize, dilation: usize) -> ConvGeometry {
+        ConvGeometry {
+            kernel,
+            stride,
+            padding,
+            dilation,
+        }
+    }
+
+    /// Input dims, output channels and geometry of the cases: odd sides,
+    /// stride 2, padding, dilation, pointwise, batch 1 and 4. (Candle's
+    /// input gradient has the wrong width where a stride-2 convolution
+    /// drops a different number of rows and columns, so the cases avoid it.)
+    fn cases() -> Vec<([usize; 4], usize, ConvGeometry)> {
+        vec![
+            ([1, 3, 7, 9], 5, geometry(3, 1, 1, 1)),
+            ([4, 3, 9, 7], 6, geometry(3, 2, 1, 1)),
+            ([2, 4, 11, 10], 3, geometry(3, 1, 2, 2)),
+            ([4, 5, 6, 7], 4, geometry(1, 1, 0, 1)),
+            ([1, 2, 5, 5], 3, geometry(3, 1, 0, 1)),
+            ([3, 2, 9, 7], 2, geometry(1, 2, 0, 1)),
+        ]
+    }
+
+    fn reference(g: ConvGeometry) -> impl Fn(&[Tensor]) -> Result<Tensor> {
+        move |t: &[Tensor]| t[0].conv2d(&t[1], g.padding, g.stride, g.dilation, 1)
+    }
+
+    fn kernel(g: ConvGeometry) -> impl Fn(&[Tensor]) -> Result<Tensor> {
+        move |t: &[Tensor]| conv2d(&t[0], &t[1], g)
+    }
+
+    #[test]
+    fn matches_candles_convolution_and_its_gradients() -> Result<()> {
+        for (i, (dims, out, g)) in cases().into_iter().enumerate() {
+            let inputs = [
+                uniform(&dims, i as u64)?,
+                uniform(&[out, dims[1], g.kernel, g.kernel], 50 + i as u64)?,
+            ];
+            let (y, grads) = gradients(&inputs, &kernel(g))?;
+            let (y_ref, grads_ref) = gradients(&inputs, &reference(g))?;
+            assert_close(&y, &y_ref, 1e-5, &format!("case {i} output"))?;
+            assert_close(
+                &grads[0],
+                &grads_ref[0],
+                1e-5,
+                &format!("case {i} input gradient"),
+            )?;
+            assert_close(
+                &grads[1],
+                &grads_ref[1],
+                1e-5,
+                &format!("case {i} weight gradient"),
+            )?;
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn gradients_match_finite_differences() -> Result<()> {
+        let mut cases = cases();
+        cases.push(([2, 3, 9, 8], 4, geometry(3, 2, 1, 1)));
+        for (i, (dims, out, g)) in cases.into_iter().enumerate() {
+            let inputs = [
+                uniform(&dims, i as u64)?,
+                uniform(&[out, dims[1], g.kernel, g.kernel], 50 + i as u64)?,
+            ];
+            check_against_finite_differences(&inputs, 1e-2, &kernel(g))?;
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn bands_split_large_images_without_changing_the_result() -> Result<()> {
+        // 40 channels of 3x3 taps over 64 columns: a few output rows per band.
+        let g = geometry(3, 1, 1, 1);
+        let shape = ConvShape::new([1, 40, 30, 64], [2, 40, 3, 3], g)?;
+        assert!(shape.band_rows(1) < 30);
+        let inputs = [uniform(&[1, 40, 30, 64], 1)?, uniform(&[2, 40, 3, 3], 2)?];
+        let (y, grads) = gradients(&inputs, &kernel(g))?;
+        let (y_ref, grads_ref) = gradients(&inputs, &reference(g))?;
+        assert_close(&y, &y_ref, 1e-4, "output")?;
+        assert_close(&grads[0], &grads_ref[0], 1e-4, "input gradient")?;
+        assert_close(&grads[1], &grads_ref[1], 1e-4, "weight gradient")
+    }
+
+    #[test]
+    fn refuses_mismatched_weights() {
+        let x = Tensor::zeros((1, 3, 5, 5), candle_core::DType::F32, &candle_core::Device::Cpu).unwrap();
+        let w = Tensor::zeros((2, 4, 3, 3), candle_core::DType::F32, &candle_core::Device::Cpu).unwrap();
+        let err = conv2d(&x, &w, geometry(3, 1, 1, 1)).unwrap_err().to_string();
+        assert!(err.contains("weight has shape [2, 4, 3, 3]"), "{err}");
+    }
+}

@@ -1,0 +1,281 @@
+//! Fast CPU kernels for the operations training spends its time in, as
+//! candle custom ops with forward and backward passes (issue 5).
+//!
+//! Candle's own CPU ops are slow where the detector needs speed: the input
+//! gradient of a convolution is a naive transposed-convolution loop, grouped
+//! convolutions run one group at a time, max-pool has no backward pass unless
+//! kernel == stride, and an optimizer step is a dozen allocating tensor ops.
+//! These kernels work on contiguous NCHW `f32` tensors, spread the work over
+//! rayon's thread pool and do their arithmetic in the `gemm` crate's SIMD
+//! matrix products. [`crate::detect::ops`] and [`crate::train::Adam`] route
+//! CPU tensors here and keep candle's ops on other devices.
+//!
+//! - [`conv2d`]: dense convolution (im2col + matrix product per band of
+//!   output rows) and its input and weight gradients;
+//! - [`depthwise`]: one filter per channel (groups == channels);
+//! - [`max_pool`]: max-pool with any window, stride, padding and ceil mode;
+//! - [`adam`]: Adam's moment and parameter updates in place.
+
+pub mod adam;
+pub mod conv2d;
+pub mod depthwise;
+mod matmul;
+pub mod max_pool;
+
+use candle_core::{CpuStorage, Device, Layout};
+use std::cell::Cell;
+
+thread_local! {
+    /// Set inside [`with_reference_ops`].
+    static REFERENCE_OPS: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Whether tensors on `device` go through these kernels: on the CPU, except
+/// inside [`with_reference_ops`].
+pub fn serve(device: &Device) -> bool {
+    device.is_cpu() && !REFERENCE_OPS.get()
+}
+
+/// Runs `f` with candle's own ops on every device, on this thread: for the
+/// tests and benchmarks that compare the kernels with them. Forward passes
+/// record which op they used, so backward passes follow without the switch.
+pub fn with_reference_ops<T>(f: impl FnOnce() -> T) -> T {
+    /// Restores the previous setting, even if `f` panics.
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            REFERENCE_OPS.set(self.0);
+        }
+    }
+    let _restore = Restore(REFERENCE_OPS.replace(true));
+    f()
+}
+
+/// A tensor a kernel cannot work on.
+#[derive(Debug, thiserror::Error)]
+pub enum KernelError {
+    /// The kernels read and write plain contiguous `f32` buffers.
+    #[error("{op}: {operand} must be a contiguous f32 tensor")]
+    NotContiguousF32 {
+        /// The kernel.
+        op: &'static str,
+        /// Which operand.
+        operand: &'static str,
+    },
+    /// An operand's shape does not fit the others'.
+    #[error("{op}: {operand} has shape {got:?}, expected {expected}")]
+    Shape {
+        /// The kernel.
+        op: &'static str,
+        /// Which operand.
+        operand: &'static str,
+        /// Its shape.
+        got: Vec<usize>,
+        /// What was expected, in words.
+        expected: String,
+    },
+}
+
+impl From<KernelError> for candle_core::Error {
+    fn from(e: KernelError) -> Self {
+        candle_core::Error::wrap(e)
+    }
+}
+
+/// The elements of a contiguous `f32` operand.
+fn f32_slice<'a>(
+    op: &'static str,
+    operand: &'static str,
+    storage: &'a CpuStorage,
+    layout: &Layout,
+) -> Result<&'a [f32], KernelError> {
+    match (storage, layout.contiguous_offsets()) {
+        (CpuStorage::F32(data), Some((start, end))) => Ok(&data[start..end]),
+        _ => Err(KernelError::NotContiguousF32 { op, operand }),
+    }
+}
+
+/// The elements of a contiguous `f32` operand, to update in place.
+fn f32_slice_mut<'a>(
+    op: &'static str,
+    operand: &'static str,
+    storage: &'a mut CpuStorage,
+    layout: &Layout,
+) -> Result<&'a mut [f32], KernelError> {
+    match (storage, layout.contiguous_offsets()) {
+        (CpuStorage::F32(data), Some((start, end))) => Ok(&mut data[start..end]),
+        _ => Err(KernelError::NotContiguousF32 { op, operand }),
+    }
+}
+
+/// The dimensions of a 4-d operand.
+fn dims4(op: &'static str, operand: &'static str, layout: &Layout) -> Result<[usize; 4], KernelError> {
+    layout.dims().try_into().map_err(|_| KernelError::Shape {
+        op,
+        operand,
+        got: layout.dims().to_vec(),
+        expected: "4 dimensions".into(),
+    })
+}
+
+/// Threads of rayon's pool, which the kernels share out work to.
+fn threads() -> usize {
+    rayon::current_num_threads()
+}
+
+/// Helpers for the kernels' tests: seeded inputs, comparisons and a
+/// finite-difference gradient check.
+#[cfg(test)]
+mod testing {
+    use candle_core::{Device, Result, Tensor, Var};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Uniform values in [-1, 1) from `seed`, on the CPU.
+    pub fn uniform(dims: &[usize], seed: u64) -> Result<Tensor> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let data: Vec<f32> = (0..dims.iter().product())
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        Tensor::from_vec(data, dims, &Device::Cpu)
+    }
+
+    /// Asserts that `a` and `b` have one shape and differ by at most
+    /// `tol * (1 + |b|)` anywhere.
+    pub fn assert_close(a: &Tensor, b: &Tensor, tol: f32, what: &str) -> Result<()> {
+        assert_eq!(a.dims(), b.dims(), "{what}: shapes");
+        let (a, b): (Vec<f32>, Vec<f32>) = (a.flatten_all()?.to_vec1()?, b.flatten_all()?.to_vec1()?);
+        for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert!((x - y).abs() <= tol * (1.0 + y.abs()), "{what}[{i}]: {x} vs {y}");
+        }
+        Ok(())
+    }
+
+    /// The gradients of `sum(f(inputs) * r)` for fixed random `r`, one per
+    /// input, from candle's backward pass through `f`.
+    pub fn gradients(
+        inputs: &[Tensor],
+        f: &dyn Fn(&[Tensor]) -> Result<Tensor>,
+    ) -> Result<(Tensor, Vec<Tensor>)> {
+        let vars = inputs.iter().map(Var::from_tensor).collect::<Result<Vec<_>>>()?;
+        let tensors: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().clone()).collect();
+        let y = f(&tensors)?;
+        let r = uniform(y.dims(), 99)?;
+        let grads = (&y * &r)?.sum_all()?.backward()?;
+        let g = vars
+            .iter()
+            .map(|v| Ok(grads.get(v).expect("every input has a gradient").clone()))
+            .collect::<Result<_>>()?;
+        Ok((y, g))
+    }
+
+    /// Checks [`gradients`] against central differences at a dozen
+    /// elements of each input. `f` must be smooth within `eps` of the
+    /// inputs (for max-pool: window values further apart than `2 eps`).
+    pub fn check_against_finite_differences(
+        inputs: &[Tensor],
+        eps: f32,
+        f: &dyn Fn(&[Tensor]) -> Result<Tensor>,
+    ) -> Result<()> {
+        let (y, grads) = gradients(inputs, f)?;
+        let r = uniform(y.dims(), 99)?;
+        let loss = |ts: &[Tensor]| -> Result<f32> { (f(ts)? * &r)?.sum_all()?.to_scalar::<f32>() };
+        for (i, (input, grad)) in inputs.iter().zip(&grads).enumerate() {
+            let base: Vec<f32> = input.flatten_all()?.to_vec1()?;
+            let grad: Vec<f32> = grad.flatten_all()?.to_vec1()?;
+            for j in (0..base.len()).step_by(base.len().div_ceil(12)) {
+                let at = |d: f32| -> Result<f32> {
+                    let mut v = base.clone();
+                    v[j] += d;
+                    let mut ts = inputs.to_vec();
+                    ts[i] = Tensor::from_vec(v, input.dims(), &Device::Cpu)?;
+                    loss(&ts)
+                };
+                let numeric = (at(eps)? - at(-eps)?) / (2.0 * eps);
+                let tol = 2e-2 * (1.0 + grad[j].abs());
+                assert!(
+                    (numeric - grad[j]).abs() <= tol,
+                    "input {i}[{j}]: {} vs {numeric}",
+                    grad[j]
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::testing::uniform;
+    use crate::detect::ops::{self, ConvGeometry};
+    use crate::train::{Adam, AdamParams};
+    use candle_core::{DType, Device, ModuleT, Result, Tensor};
+    use candle_nn::{VarBuilder, VarMap};
+
+    /// The losses of eight Adam steps of a small network that uses every
+    /// kernel (dense convolutions strided and pointwise, BatchNorm in
+    /// training mode, a depthwise convolution, SSD's stride-1 pool),
+    /// fitting a fixed target from fixed initial weights.
+    fn loss_curve() -> Result<Vec<f32>> {
+        let dev = Device::Cpu;
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+        let g = |kernel, stride, padding| ConvGeometry {
+            kernel,
+            stride,
+            padding,
+            dilation: 1,
+        };
+        let (x, target) = (uniform(&[4, 3, 13, 11], 1)?, uniform(&[4, 4, 7, 6], 2)?);
+        let mut seed = 10;
+        let mut weight = |name: &str, dims: &[usize]| -> Result<Tensor> {
+            seed += 1;
+            let w = vb.get(dims, name)?;
+            varmap
+                .data()
+                .lock()
+                .expect("VarMap lock")
+                .get(name)
+                .expect("just made")
+                .set(&(uniform(dims, seed)? * 0.5)?)?;
+            Ok(w)
+        };
+        let (w1, w2, w3) = (
+            weight("w1", &[8, 3, 3, 3])?,
+            weight("w2", &[8, 1, 3, 3])?,
+            weight("w3", &[4, 8, 1, 1])?,
+        );
+        let bias = weight("b3", &[4])?;
+        let bn = candle_nn::batch_norm(8, 1e-5, vb.pp("bn"))?;
+        let mut adam = Adam::new(
+            &varmap,
+            AdamParams {
+                lr: 1e-2,
+                ..Default::default()
+            },
+        )?;
+        (0..8)
+            .map(|_| {
+                let y = ops::conv2d(&x, &w1, None, g(3, 2, 1))?;
+                let y = bn.forward_t(&y, true)?.relu()?;
+                let y = ops::depthwise_conv2d(&y, &w2, None, g(3, 1, 1))?;
+                let y = ops::max_pool2d(&y, 3, 1, 1, false)?;
+                let y = ops::conv2d(&y, &w3, Some(&bias), g(1, 1, 0))?;
+                let loss = (y - &target)?.sqr()?.mean_all()?;
+                adam.backward_step(&loss)?;
+                loss.to_scalar::<f32>()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn training_follows_the_reference_ops_loss_curve() -> Result<()> {
+        let ours = loss_curve()?;
+        let reference = super::with_reference_ops(loss_curve)?;
+        assert!(ours.last() < ours.first(), "the network learns: {ours:?}");
+        for (a, b) in ours.iter().zip(&reference) {
+            assert!((a - b).abs() <= 1e-4 * b.abs(), "{ours:?} vs {reference:?}");
+        }
+        Ok(())
+    }
+}

@@ -9,11 +9,13 @@
 //! - [`track`]: the `Tracker` interface and Median Flow;
 //! - [`detect`]: the SSD detector; [`train`]: its training and checkpoints;
 //! - [`segment`]: the click segmenter;
-//! - [`file_error`]: the error type of weights, checkpoints and datasets.
+//! - [`file_error`]: the error type of weights, checkpoints and datasets;
+//! - [`kernels`]: fast CPU ops (convolution, pooling, Adam) for candle.
 
 pub mod detect;
 pub mod file_error;
 pub mod geometry;
+pub mod kernels;
 pub mod metrics;
 pub mod scenario;
 pub mod segment;

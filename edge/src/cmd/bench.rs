@@ -1,8 +1,9 @@
-//! `clickbait-edge bench [--json]`: median times of the edge's per-frame and
+//! `clickbait-edge bench [--json] [--reference-ops]`: median times of the edge's per-frame and
 //! per-round work on synthetic frames.
 
 use clickbait_edge::detect::{self, Ssd, SsdConfig};
 use clickbait_edge::geometry::BBox;
+use clickbait_edge::kernels;
 use clickbait_edge::track::{MedianFlow, MedianFlowParams, Tracker};
 use clickbait_edge::train::online::online_batch;
 use clickbait_edge::train::{AdamParams, Trainer};
@@ -27,6 +28,14 @@ pub struct Args {
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
+    /// Run candle's own ops instead of the CPU kernels, to compare the two
+    /// in one build.
+    #[arg(long)]
+    reference_ops: bool,
+    /// Time inference only (train_step_ms and snapshot_ms are null): for
+    /// the forward speed of networks too slow to train here.
+    #[arg(long)]
+    infer_only: bool,
 }
 
 /// A textured frame: random grey-level blocks smoothed into blobs, so that
@@ -69,6 +78,15 @@ fn median_ms(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow:
 /// builds and augments the batch), inference on one frame, taking a weight
 /// snapshot to publish, and a tracker update on a 720 x 720 frame.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.reference_ops {
+        kernels::with_reference_ops(|| measure(args))
+    } else {
+        measure(args)
+    }
+}
+
+/// [`run`] with the ops already chosen.
+fn measure(args: Args) -> anyhow::Result<()> {
     let config = SsdConfig::from_name(&args.model)
         .ok_or_else(|| anyhow::anyhow!("unknown model {:?} (ssd-light or ssd300-vgg16)", args.model))?;
     let device = detect::device(&args.device)?;
@@ -94,10 +112,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         online_batch(&frame, target, &mut rng);
         Ok(())
     })?;
-    let train_step_ms = median_ms(args.iters, || Ok(trainer.round(&frame, target).map(drop)?))?;
+    let train_step_ms = (!args.infer_only)
+        .then(|| median_ms(args.iters, || Ok(trainer.round(&frame, target).map(drop)?)))
+        .transpose()?;
     let detector = trainer.snapshot()?;
     let infer_ms = median_ms(args.iters, || Ok(detector.detect(&frame).map(drop)?))?;
-    let snapshot_ms = median_ms(args.iters, || Ok(trainer.snapshot().map(drop)?))?;
+    let snapshot_ms = (!args.infer_only)
+        .then(|| median_ms(args.iters, || Ok(trainer.snapshot().map(drop)?)))
+        .transpose()?;
+    let gmacs = Ssd::macs(config) as f64 / 1e9;
 
     let big = texture(720, &mut rng);
     let mut tracker = MedianFlow::new(MedianFlowParams::default());
@@ -126,9 +149,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "snapshot_ms": snapshot_ms,
         "batch_ms": batch_ms,
         "input_size": config.input_size(),
-        "gmacs_per_image": Ssd::macs(config) as f64 / 1e9,
+        "gmacs_per_image": gmacs,
+        // Two FLOPs per multiply-add, over the whole detect() call.
+        "infer_gflops": 2.0 * gmacs / infer_ms * 1e3,
         "params": params,
         "threads": candle_core::utils::get_num_threads(),
+        "ops": if args.reference_ops { "candle" } else { "kernels" },
     });
     if args.json {
         super::print_json(&summary)

@@ -58,12 +58,42 @@ fn track_prints_the_contract_json_and_holds_a_moving_target() {
     );
     assert!(json["mean_iou"].as_f64().unwrap() > 0.8, "{json}");
     assert_eq!(json["success_050"].as_f64(), Some(1.0));
+}
 
-    let refused = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
-        .args(["track", "--init", "click", "--json", "--seq"])
-        .arg(tmp.path())
-        .output()
-        .unwrap();
-    assert!(!refused.status.success());
-    assert!(String::from_utf8_lossy(&refused.stderr).contains("segmenter"));
+#[test]
+fn track_init_click_restarts_from_the_segmenter() {
+    let tmp = tempfile::tempdir().unwrap();
+    let frames = 4;
+    let writer = SequenceWriter::create(tmp.path(), frames).unwrap();
+    let mut truth = Vec::new();
+    for i in 0..frames {
+        let dx = 2.0 * i as f64;
+        writer.write_frame(i, &frame(dx)).unwrap();
+        truth.push(Some(BBox::new(50.0 + dx, 40.0, 40.0, 30.0)));
+    }
+    writer.finish(&truth, None).unwrap();
+    let track = |weights: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
+            .args(["track", "--init", "click", "--json", "--weights"])
+            .arg(weights)
+            .arg("--seq")
+            .arg(tmp.path())
+            .output()
+            .unwrap()
+    };
+    let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/segmenter.safetensors");
+    let out = track(&shipped);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // Every target frame is either a click or scored, whatever box the
+    // segmenter gave.
+    let (clicks, scored) = (
+        json["clicks"].as_u64().unwrap(),
+        json["scored_frames"].as_u64().unwrap(),
+    );
+    assert!(clicks >= 1 && clicks + scored == 4, "{json}");
+
+    let missing = track(&tmp.path().join("none.safetensors"));
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("none.safetensors"));
 }

@@ -78,7 +78,10 @@ fn tracker_replay_on_a_rendered_sequence_clicks_and_scores() {
     let tmp = tempfile::tempdir().unwrap();
     let seq = render(ScenarioName::CarChaser, tmp.path());
     let mut tracker = MedianFlow::new(MedianFlowParams::default());
-    let run = replay(&seq, &mut tracker, |_, truth| truth).unwrap();
+    let run = replay(&seq, &mut tracker, |_, truth| {
+        Ok::<_, std::convert::Infallible>(truth)
+    })
+    .unwrap();
     let target_frames = seq.groundtruth().iter().flatten().count();
     assert_eq!(run.records.len(), seq.len());
     assert!(

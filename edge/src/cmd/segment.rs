@@ -45,8 +45,9 @@ fn parse_click(s: &str) -> Result<(f64, f64), String> {
     }
 }
 
-/// Loads the weights, saying how to make them when they are missing.
-fn load(path: &Path, device: &candle_core::Device) -> anyhow::Result<Segmenter> {
+/// Loads the weights, saying how to make them when they are missing (also
+/// for `track --init click`).
+pub(super) fn load(path: &Path, device: &candle_core::Device) -> anyhow::Result<Segmenter> {
     if !path.exists() {
         bail!(
             "no segmenter weights at {}: make them with `clickbait-edge pretrain segmenter --out {}`",

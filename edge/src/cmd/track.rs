@@ -1,10 +1,13 @@
 //! `clickbait-edge track --seq DIR [--init gt|click] [--json]`: the scripted
 //! user replays a sequence folder through Median Flow.
 
-use anyhow::{bail, Context};
+use anyhow::Context;
+use clickbait_edge::detect;
+use clickbait_edge::segment::DEFAULT_WEIGHTS;
 use clickbait_edge::sequence::Sequence;
-use clickbait_edge::track::{replay, MedianFlow, MedianFlowParams};
+use clickbait_edge::track::{replay, MedianFlow, MedianFlowParams, Replay};
 use serde_json::json;
+use std::convert::Infallible;
 use std::path::PathBuf;
 
 /// Where the box a click restarts the tracker from comes from.
@@ -25,6 +28,13 @@ pub struct Args {
     /// Box each click starts the tracker from.
     #[arg(long, value_enum, default_value_t = Init::Gt)]
     init: Init,
+    /// Segmenter weights for `--init click`; the shipped
+    /// models/segmenter.safetensors by default.
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// Device of the segmenter: cpu or cuda.
+    #[arg(long, default_value = "cpu")]
+    device: String,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
@@ -60,6 +70,9 @@ struct Tuning {
     /// Fail when the median forward-backward error exceeds this (pixels).
     #[arg(long, hide = true)]
     max_fb_median: Option<f32>,
+    /// Measure the scale between the flows' anchors.
+    #[arg(long, hide = true)]
+    anchored_scale: Option<bool>,
 }
 
 impl Tuning {
@@ -78,20 +91,37 @@ impl Tuning {
         p.window_fits_box = self.window_fits_box.unwrap_or(p.window_fits_box);
         p.residual_of_kept = self.residual_of_kept.unwrap_or(p.residual_of_kept);
         p.max_fb_median = self.max_fb_median.or(p.max_fb_median);
+        p.anchored_scale = self.anchored_scale.unwrap_or(p.anchored_scale);
         p
+    }
+}
+
+/// Replays `seq` with the clicks' boxes from the ground truth or the
+/// segmenter, as `args.init` says.
+fn replay_with_clicks(args: &Args, seq: &Sequence, tracker: &mut MedianFlow) -> anyhow::Result<Replay> {
+    let context = || format!("replaying {}", args.seq.display());
+    match args.init {
+        Init::Gt => replay(seq, tracker, |_, truth| Ok::<_, Infallible>(truth)).with_context(context),
+        Init::Click => {
+            let weights = args
+                .weights
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(DEFAULT_WEIGHTS));
+            let segmenter = super::segment::load(&weights, &detect::device(&args.device)?)?;
+            replay(seq, tracker, |image, truth| {
+                segmenter.box_for_click(image, truth.center()).map(|s| s.bbox)
+            })
+            .with_context(context)
+        }
     }
 }
 
 /// Replays the folder and prints the contract's figures.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    if args.init == Init::Click {
-        bail!("--init click needs the click segmenter, which is not built yet (issue 6); use --init gt");
-    }
     let seq = Sequence::open(&args.seq)
         .with_context(|| format!("reading sequence folder {}", args.seq.display()))?;
     let mut tracker = MedianFlow::new(args.tuning.params());
-    let run = replay(&seq, &mut tracker, |_, truth| truth)
-        .with_context(|| format!("replaying {}", args.seq.display()))?;
+    let run = replay_with_clicks(&args, &seq, &mut tracker)?;
     let summary = json!({
         "frames": seq.len(),
         "target_frames": run.target_frames,

@@ -69,6 +69,8 @@ pub struct LucasKanade {
     grad_x: Vec<f32>,
     grad_y: Vec<f32>,
     warped: Vec<f32>,
+    /// The last refined window's anchor relative to its centre.
+    lean: Point,
 }
 
 impl LucasKanade {
@@ -83,6 +85,7 @@ impl LucasKanade {
             grad_x: vec![0.0; side * side],
             grad_y: vec![0.0; side * side],
             warped: vec![0.0; side * side],
+            lean: Point::default(),
         }
     }
 
@@ -101,6 +104,13 @@ impl LucasKanade {
     /// into `next`, writing the positions to `to` and, to `found`, whether the
     /// window was textured enough and the result lies inside the frame. The
     /// search starts at each point's own position.
+    ///
+    /// A window's flow is that of its texture, which need not be centred on
+    /// the point: when `anchors` is given, it receives for each point where
+    /// its flow belongs, the position at which a linear motion field
+    /// (translation plus scale) has the displacement the solver found. Scale
+    /// is measured between anchors, as the points of a small target on a
+    /// flat background all lean towards the target's texture.
     pub fn track(
         &mut self,
         prev: &Pyramid,
@@ -108,6 +118,7 @@ impl LucasKanade {
         from: &[Point],
         to: &mut [Point],
         found: &mut [bool],
+        mut anchors: Option<&mut [Point]>,
     ) {
         // Level 0 always exists once built, so at least one level runs.
         let levels = self
@@ -119,7 +130,7 @@ impl LucasKanade {
         let (width, height) = next.frame_size();
         let (prev_x, prev_y) = prev.origin();
         let (next_x, next_y) = next.origin();
-        for ((&p, q), ok) in from.iter().zip(to.iter_mut()).zip(found.iter_mut()) {
+        for (index, ((&p, q), ok)) in from.iter().zip(to.iter_mut()).zip(found.iter_mut()).enumerate() {
             let top = (1u32 << (levels - 1)) as f32;
             // Each pyramid in its own level coordinates.
             let mut guess = Point::new((p.x - next_x) / top, (p.y - next_y) / top);
@@ -130,6 +141,10 @@ impl LucasKanade {
                 let textured = self.refine(prev, next, level, at, &mut guess);
                 if level == 0 {
                     *ok = textured;
+                    if let Some(anchors) = anchors.as_deref_mut() {
+                        let lean = if textured { self.lean } else { Point::default() };
+                        anchors[index] = Point::new(p.x + lean.x, p.y + lean.y);
+                    }
                 } else {
                     guess = Point::new(guess.x * 2.0, guess.y * 2.0);
                 }
@@ -153,6 +168,8 @@ impl LucasKanade {
         let wide = side + 2;
         prev.levels()[level].sample_grid(at.x - r - 1.0, at.y - r - 1.0, wide, wide, &mut self.rim);
         let (mut gxx, mut gxy, mut gyy) = (0.0f32, 0.0f32, 0.0f32);
+        // Structure tensor times offset from the centre, for the anchor.
+        let (mut mx, mut my) = (0.0f32, 0.0f32);
         for row in 0..side {
             for col in 0..side {
                 let i = (row + 1) * wide + col + 1;
@@ -173,6 +190,9 @@ impl LucasKanade {
                 gxx += dx * dx;
                 gxy += dx * dy;
                 gyy += dy * dy;
+                let (ox, oy) = (col as f32 - r, row as f32 - r);
+                mx += dx * dx * ox + dx * dy * oy;
+                my += dx * dy * ox + dy * dy * oy;
             }
         }
         let area = (side * side) as f32;
@@ -182,6 +202,8 @@ impl LucasKanade {
         if min_eig.is_nan() || min_eig < self.params.min_eigenvalue || det <= f32::EPSILON {
             return false;
         }
+        // Under a flow u0 + s (x - centre), the solution is u0 + s * lean.
+        self.lean = Point::new((gyy * mx - gxy * my) / det, (gxx * my - gxy * mx) / det);
         let mut last_step = Point::default();
         let target = &next.levels()[level];
         for iteration in 0..self.params.max_iterations {
@@ -240,7 +262,7 @@ mod tests {
             epsilon: 0.01,
             ..Default::default()
         });
-        lk.track(&prev, &next, &from, &mut to, &mut found);
+        lk.track(&prev, &next, &from, &mut to, &mut found, None);
         for (p, q) in from.iter().zip(&to) {
             assert!(
                 (q.x - p.x - dx).abs() < 0.15 && (q.y - p.y - dy).abs() < 0.15,
@@ -261,6 +283,7 @@ mod tests {
             &[Point::new(30.0, 30.0)],
             &mut to,
             &mut found,
+            None,
         );
         assert_eq!(found, [false]);
     }

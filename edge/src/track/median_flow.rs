@@ -52,6 +52,13 @@ pub struct MedianFlowParams {
     /// reach on its coarsest level. `None` processes the whole frame
     /// (OpenCV), which costs the same for a small target as for a large one.
     pub search_margin: Option<f64>,
+    /// Measure the scale between the points' anchors, where their flows
+    /// belong (see [`LucasKanade::track`]), rather than between the grid
+    /// points (OpenCV). A window's flow is that of its texture: on a small
+    /// target over a flat background the windows of the outer points see
+    /// mostly the target's inner texture, so grid distances overstate how
+    /// far apart the measured flows are and zooms come out too small.
+    pub anchored_scale: bool,
 }
 
 /// The smallest NCC patch side [`MedianFlowParams::ncc_fits_box`] shrinks to.
@@ -61,8 +68,10 @@ impl Default for MedianFlowParams {
     /// OpenCV's settings changed where that cut clicks on the rendered
     /// scenarios (issue 3 holds the measurements): a 9x9 flow window (3x3
     /// drifts on low texture), NCC patches fitted to small boxes, the residual
-    /// over the kept points only, and five pyramid levels over a search area
-    /// of half a box side around the box (about 2x faster at equal clicks).
+    /// over the kept points only, five pyramid levels over a search area of
+    /// half a box side around the box (about 2x faster at equal clicks), and
+    /// the scale measured between the flows' anchors (small targets keep
+    /// their size through zooms).
     fn default() -> Self {
         Self {
             flow: LucasKanadeParams {
@@ -73,6 +82,7 @@ impl Default for MedianFlowParams {
             ncc_fits_box: true,
             residual_of_kept: true,
             search_margin: Some(0.5),
+            anchored_scale: true,
             ..Self::opencv()
         }
     }
@@ -94,6 +104,7 @@ impl MedianFlowParams {
             window_fits_box: false,
             max_fb_median: None,
             search_margin: None,
+            anchored_scale: false,
         }
     }
 }
@@ -118,6 +129,8 @@ struct Points {
     start: Vec<Point>,
     forward: Vec<Point>,
     back: Vec<Point>,
+    /// Where each point's forward flow belongs (see [`LucasKanade::track`]).
+    anchor: Vec<Point>,
     found_forward: Vec<bool>,
     found_back: Vec<bool>,
     fb_error: Vec<f32>,
@@ -200,7 +213,7 @@ impl MedianFlow {
         }
         let len = start.len();
         let p = &mut self.points;
-        for buf in [&mut p.forward, &mut p.back] {
+        for buf in [&mut p.forward, &mut p.back, &mut p.anchor] {
             buf.resize(len, Point::default());
         }
         for buf in [&mut p.found_forward, &mut p.found_back] {
@@ -259,9 +272,16 @@ impl MedianFlow {
             &p.start,
             &mut p.forward,
             &mut p.found_forward,
+            self.params.anchored_scale.then_some(&mut p.anchor[..]),
         );
-        self.flow
-            .track(&self.next, &self.prev, &p.forward, &mut p.back, &mut p.found_back);
+        self.flow.track(
+            &self.next,
+            &self.prev,
+            &p.forward,
+            &mut p.back,
+            &mut p.found_back,
+            None,
+        );
         for i in 0..p.start.len() {
             let error = p.start[i].distance(p.back[i]);
             p.fb_error[i] = if error.is_finite() { error } else { f32::INFINITY };
@@ -300,7 +320,11 @@ impl MedianFlow {
                 p.kept.iter().map(|&i| p.forward[i].y - p.start[i].y),
             ),
         );
-        let scale = if p.kept.len() == 1 { 1.0 } else { median_scale(p) };
+        let scale = if p.kept.len() == 1 {
+            1.0
+        } else {
+            median_scale(p, self.params.anchored_scale)
+        };
 
         // Points that disagree with the box's motion: the target is not
         // moving as one rigid patch any more.
@@ -363,14 +387,26 @@ impl Tracker for MedianFlow {
 }
 
 /// The median ratio of pairwise distances between the kept points after and
-/// before the step: the box's scale change.
-fn median_scale(p: &mut Points) -> f32 {
+/// before the step: the box's scale change. With `anchored`, distances are
+/// between the points' anchors, each moved by its point's flow.
+fn median_scale(p: &mut Points, anchored: bool) -> f32 {
+    let from = if anchored { &p.anchor } else { &p.start };
+    let to = |i: usize| {
+        if anchored {
+            Point::new(
+                from[i].x + p.forward[i].x - p.start[i].x,
+                from[i].y + p.forward[i].y - p.start[i].y,
+            )
+        } else {
+            p.forward[i]
+        }
+    };
     p.values.clear();
     for (k, &i) in p.kept.iter().enumerate() {
         for &j in &p.kept[..k] {
-            let before = p.start[i].distance(p.start[j]);
+            let before = from[i].distance(from[j]);
             if before > 0.0 {
-                p.values.push(p.forward[i].distance(p.forward[j]) / before);
+                p.values.push(to(i).distance(to(j)) / before);
             }
         }
     }
@@ -429,7 +465,7 @@ fn ncc(a: &[f32], b: &[f32]) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::track::test_frames::textured;
+    use crate::track::test_frames::{textured, textured_disc};
     use image::Rgb;
 
     const W: u32 = 200;
@@ -466,6 +502,27 @@ mod tests {
         let got = tracker.update(&textured(W, H, 0.0, 0.0, 1.1)).unwrap();
         let want = BBox::from_center(100.0, 75.0, 55.0, 44.0);
         assert!(close(&got, &want, 0.5), "{got:?} vs {want:?}");
+    }
+
+    #[test]
+    fn anchors_keep_a_small_target_s_scale() {
+        // A 20 px textured disc on a flat background grows by 6%: the outer
+        // grid points' windows see only the disc's inside.
+        let target = BBox::from_center(100.0, 75.0, 20.0, 20.0);
+        let scale_error = |anchored_scale| {
+            let mut tracker = MedianFlow::new(MedianFlowParams {
+                anchored_scale,
+                ..MedianFlowParams::default()
+            });
+            tracker.init(&textured_disc(W, H, 10.0, 1.0), target).unwrap();
+            let got = tracker.update(&textured_disc(W, H, 10.0, 1.06)).unwrap();
+            (got.w / target.w / 1.06 - 1.0).abs()
+        };
+        let (anchored, grid) = (scale_error(true), scale_error(false));
+        assert!(
+            anchored < 0.015 && anchored < grid / 2.0,
+            "anchored {anchored}, grid {grid}"
+        );
     }
 
     #[test]

@@ -14,7 +14,7 @@ pub mod replay;
 mod test_frames;
 
 pub use median_flow::{MedianFlow, MedianFlowParams};
-pub use replay::{replay, FrameRecord, Replay};
+pub use replay::{replay, FrameRecord, Replay, ReplayError};
 
 use crate::geometry::BBox;
 use image::RgbImage;

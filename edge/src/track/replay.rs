@@ -81,14 +81,31 @@ impl Replay {
     }
 }
 
+/// Why a replay stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError<E: std::error::Error + 'static> {
+    /// A frame could not be read.
+    #[error(transparent)]
+    Sequence(#[from] SequenceError),
+    /// The click on a frame produced no box.
+    #[error("click on frame {}", frame + 1)]
+    Click {
+        /// 0-based index of the clicked frame.
+        frame: usize,
+        /// Why the click produced no box.
+        #[source]
+        source: E,
+    },
+}
+
 /// Replays `seq` through `tracker` with the scripted user. `click_box` turns
 /// a click frame and its ground-truth box into the box the tracker starts
 /// from (the box itself, or a segmenter's answer to a click at its centre).
-pub fn replay<T: Tracker + ?Sized>(
+pub fn replay<T: Tracker + ?Sized, E: std::error::Error + 'static>(
     seq: &Sequence,
     tracker: &mut T,
-    mut click_box: impl FnMut(&RgbImage, BBox) -> BBox,
-) -> Result<Replay, SequenceError> {
+    mut click_box: impl FnMut(&RgbImage, BBox) -> Result<BBox, E>,
+) -> Result<Replay, ReplayError<E>> {
     let mut records = Vec::with_capacity(seq.len());
     let mut tracker_calls = 0;
     let mut tracker_time = Duration::ZERO;
@@ -104,7 +121,8 @@ pub fn replay<T: Tracker + ?Sized>(
             (false, None) => {}
             (false, Some(truth)) => {
                 let image = seq.frame(frame)?;
-                let start = click_box(&image, truth);
+                let start =
+                    click_box(&image, truth).map_err(|source| ReplayError::Click { frame, source })?;
                 let began = Instant::now();
                 let result = tracker.init(&image, start);
                 tracker_time += began.elapsed();
@@ -143,6 +161,7 @@ pub fn replay<T: Tracker + ?Sized>(
 mod tests {
     use super::*;
     use crate::sequence::SequenceWriter;
+    use std::convert::Infallible;
 
     /// A tracker that plays back a script of answers, to test the clicker
     /// alone.
@@ -192,7 +211,10 @@ mod tests {
         .into_iter()
         .chain([Ok(truth), Ok(truth)])
         .collect::<Vec<_>>();
-        let run = replay(&seq, &mut Scripted(script.into_iter()), |_, b| b).unwrap();
+        let run = replay(&seq, &mut Scripted(script.into_iter()), |_, b| {
+            Ok::<_, Infallible>(b)
+        })
+        .unwrap();
         let clicked: Vec<usize> = run
             .records
             .iter()
@@ -210,5 +232,24 @@ mod tests {
         assert_eq!(run.mean_iou(), Some(0.5));
         assert_eq!(run.success(0.5), Some(0.5));
         assert_eq!(run.tracker_calls, 4 + 6);
+    }
+
+    #[test]
+    fn a_failed_click_names_its_frame() {
+        let truth = BBox::new(10.0, 10.0, 10.0, 10.0);
+        let tmp = tempfile::tempdir().unwrap();
+        let writer = SequenceWriter::create(tmp.path(), 3).unwrap();
+        for i in 0..3 {
+            writer.write_frame(i, &RgbImage::new(64, 64)).unwrap();
+        }
+        writer.finish(&[None, Some(truth), Some(truth)], None).unwrap();
+        let seq = Sequence::open(tmp.path()).unwrap();
+        let failed = replay(&seq, &mut Scripted(Vec::new().into_iter()), |_, _| {
+            Err(std::fmt::Error)
+        });
+        assert!(
+            matches!(failed, Err(ReplayError::Click { frame: 1, .. })),
+            "{failed:?}"
+        );
     }
 }

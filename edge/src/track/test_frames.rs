@@ -36,3 +36,16 @@ pub fn textured(w: u32, h: u32, dx: f64, dy: f64, scale: f64) -> RgbImage {
         Rgb([texture(u, v); 3])
     })
 }
+
+/// A `w x h` flat grey frame with a disc of the texture, `radius` pixels
+/// across before scaling, at the frame centre, the whole scaled by `scale`
+/// about the centre.
+pub fn textured_disc(w: u32, h: u32, radius: f64, scale: f64) -> RgbImage {
+    let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
+    RgbImage::from_fn(w, h, |x, y| {
+        let u = (x as f64 + 0.5 - cx) / scale;
+        let v = (y as f64 + 0.5 - cy) / scale;
+        let inside = u.hypot(v) <= radius;
+        Rgb([if inside { texture(u + cx, v + cy) } else { 128 }; 3])
+    })
+}

@@ -52,6 +52,10 @@ struct Tuning {
     /// Half side of the flow window.
     #[arg(long, hide = true)]
     window_radius: Option<usize>,
+    /// Half side of the flow window on the finest level; 0 for the same as
+    /// on the others.
+    #[arg(long, hide = true)]
+    finest_window_radius: Option<usize>,
     /// Pyramid levels.
     #[arg(long, hide = true)]
     levels: Option<usize>,
@@ -84,6 +88,9 @@ impl Tuning {
         };
         p.flow.window_radius = self.window_radius.unwrap_or(p.flow.window_radius);
         p.flow.levels = self.levels.unwrap_or(p.flow.levels);
+        if let Some(radius) = self.finest_window_radius {
+            p.flow.finest_window_radius = (radius > 0).then_some(radius);
+        }
         if let Some(margin) = self.search_margin {
             p.search_margin = (margin > 0.0).then_some(margin);
         }

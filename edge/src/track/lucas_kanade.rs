@@ -42,6 +42,11 @@ pub struct LucasKanadeParams {
     /// little texture to track (OpenCV's `minEigThreshold = 1e-4` in its own
     /// fixed-point units is about 0.1 here).
     pub min_eigenvalue: f32,
+    /// Half side of the window on the finest level, if smaller than
+    /// `window_radius`: the wide window finds the basin on the coarse
+    /// levels, the narrow one then places the point without averaging the
+    /// flow over a wide neighbourhood.
+    pub finest_window_radius: Option<usize>,
 }
 
 impl Default for LucasKanadeParams {
@@ -52,6 +57,7 @@ impl Default for LucasKanadeParams {
             max_iterations: 20,
             epsilon: 0.3,
             min_eigenvalue: 0.1,
+            finest_window_radius: None,
         }
     }
 }
@@ -136,9 +142,16 @@ impl LucasKanade {
             let mut guess = Point::new((p.x - next_x) / top, (p.y - next_y) / top);
             *ok = true;
             for level in (0..levels).rev() {
+                let radius = self.radius;
+                if level == 0 {
+                    if let Some(fine) = self.params.finest_window_radius {
+                        self.radius = fine.clamp(1, radius);
+                    }
+                }
                 let scale = (1u32 << level) as f32;
                 let at = Point::new((p.x - prev_x) / scale, (p.y - prev_y) / scale);
                 let textured = self.refine(prev, next, level, at, &mut guess);
+                self.radius = radius;
                 if level == 0 {
                     *ok = textured;
                     if let Some(anchors) = anchors.as_deref_mut() {
@@ -257,17 +270,20 @@ mod tests {
         let from = [Point::new(60.0, 50.0), Point::new(100.0, 70.0)];
         let mut to = [Point::default(); 2];
         let mut found = [false; 2];
-        let mut lk = LucasKanade::new(LucasKanadeParams {
-            window_radius: 4,
-            epsilon: 0.01,
-            ..Default::default()
-        });
-        lk.track(&prev, &next, &from, &mut to, &mut found, None);
-        for (p, q) in from.iter().zip(&to) {
-            assert!(
-                (q.x - p.x - dx).abs() < 0.15 && (q.y - p.y - dy).abs() < 0.15,
-                "{p:?} -> {q:?}"
-            );
+        for finest_window_radius in [None, Some(1)] {
+            let mut lk = LucasKanade::new(LucasKanadeParams {
+                window_radius: 4,
+                epsilon: 0.01,
+                finest_window_radius,
+                ..Default::default()
+            });
+            lk.track(&prev, &next, &from, &mut to, &mut found, None);
+            for (p, q) in from.iter().zip(&to) {
+                assert!(
+                    (q.x - p.x - dx).abs() < 0.15 && (q.y - p.y - dy).abs() < 0.15,
+                    "{finest_window_radius:?}: {p:?} -> {q:?}"
+                );
+            }
         }
         assert_eq!(found, [true, true]);
     }

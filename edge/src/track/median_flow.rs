@@ -67,7 +67,8 @@ pub const MIN_NCC_WINDOW: usize = 7;
 impl Default for MedianFlowParams {
     /// OpenCV's settings changed where that cut clicks on the rendered
     /// scenarios (issue 3 holds the measurements): a 9x9 flow window (3x3
-    /// drifts on low texture), NCC patches fitted to small boxes, the residual
+    /// drifts on low texture) narrowed to OpenCV's 3x3 on the finest level
+    /// (closer boxes), NCC patches fitted to small boxes, the residual
     /// over the kept points only, five pyramid levels over a search area of
     /// half a box side around the box (about 2x faster at equal clicks), and
     /// the scale measured between the flows' anchors (small targets keep
@@ -77,6 +78,7 @@ impl Default for MedianFlowParams {
             flow: LucasKanadeParams {
                 window_radius: 4,
                 levels: 5,
+                finest_window_radius: Some(1),
                 ..LucasKanadeParams::default()
             },
             ncc_fits_box: true,
@@ -512,6 +514,11 @@ mod tests {
         let scale_error = |anchored_scale| {
             let mut tracker = MedianFlow::new(MedianFlowParams {
                 anchored_scale,
+                flow: LucasKanadeParams {
+                    // The wide window everywhere: its flows lean furthest.
+                    finest_window_radius: None,
+                    ..MedianFlowParams::default().flow
+                },
                 ..MedianFlowParams::default()
             });
             tracker.init(&textured_disc(W, H, 10.0, 1.0), target).unwrap();

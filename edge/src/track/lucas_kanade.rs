@@ -42,6 +42,11 @@ pub struct LucasKanadeParams {
     /// little texture to track (OpenCV's `minEigThreshold = 1e-4` in its own
     /// fixed-point units is about 0.1 here).
     pub min_eigenvalue: f32,
+    /// Half side of the window on the finest level, if smaller than
+    /// `window_radius`: the wide window finds the basin on the coarse
+    /// levels, the narrow one then places the point without averaging the
+    /// flow over a wide neighbourhood.
+    pub finest_window_radius: Option<usize>,
 }
 
 impl Default for LucasKanadeParams {
@@ -52,6 +57,7 @@ impl Default for LucasKanadeParams {
             max_iterations: 20,
             epsilon: 0.3,
             min_eigenvalue: 0.1,
+            finest_window_radius: None,
         }
     }
 }
@@ -69,6 +75,8 @@ pub struct LucasKanade {
     grad_x: Vec<f32>,
     grad_y: Vec<f32>,
     warped: Vec<f32>,
+    /// The last refined window's anchor relative to its centre.
+    lean: Point,
 }
 
 impl LucasKanade {
@@ -83,6 +91,7 @@ impl LucasKanade {
             grad_x: vec![0.0; side * side],
             grad_y: vec![0.0; side * side],
             warped: vec![0.0; side * side],
+            lean: Point::default(),
         }
     }
 
@@ -101,6 +110,13 @@ impl LucasKanade {
     /// into `next`, writing the positions to `to` and, to `found`, whether the
     /// window was textured enough and the result lies inside the frame. The
     /// search starts at each point's own position.
+    ///
+    /// A window's flow is that of its texture, which need not be centred on
+    /// the point: when `anchors` is given, it receives for each point where
+    /// its flow belongs, the position at which a linear motion field
+    /// (translation plus scale) has the displacement the solver found. Scale
+    /// is measured between anchors, as the points of a small target on a
+    /// flat background all lean towards the target's texture.
     pub fn track(
         &mut self,
         prev: &Pyramid,
@@ -108,6 +124,7 @@ impl LucasKanade {
         from: &[Point],
         to: &mut [Point],
         found: &mut [bool],
+        mut anchors: Option<&mut [Point]>,
     ) {
         // Level 0 always exists once built, so at least one level runs.
         let levels = self
@@ -119,17 +136,28 @@ impl LucasKanade {
         let (width, height) = next.frame_size();
         let (prev_x, prev_y) = prev.origin();
         let (next_x, next_y) = next.origin();
-        for ((&p, q), ok) in from.iter().zip(to.iter_mut()).zip(found.iter_mut()) {
+        for (index, ((&p, q), ok)) in from.iter().zip(to.iter_mut()).zip(found.iter_mut()).enumerate() {
             let top = (1u32 << (levels - 1)) as f32;
             // Each pyramid in its own level coordinates.
             let mut guess = Point::new((p.x - next_x) / top, (p.y - next_y) / top);
             *ok = true;
             for level in (0..levels).rev() {
+                let radius = self.radius;
+                if level == 0 {
+                    if let Some(fine) = self.params.finest_window_radius {
+                        self.radius = fine.clamp(1, radius);
+                    }
+                }
                 let scale = (1u32 << level) as f32;
                 let at = Point::new((p.x - prev_x) / scale, (p.y - prev_y) / scale);
                 let textured = self.refine(prev, next, level, at, &mut guess);
+                self.radius = radius;
                 if level == 0 {
                     *ok = textured;
+                    if let Some(anchors) = anchors.as_deref_mut() {
+                        let lean = if textured { self.lean } else { Point::default() };
+                        anchors[index] = Point::new(p.x + lean.x, p.y + lean.y);
+                    }
                 } else {
                     guess = Point::new(guess.x * 2.0, guess.y * 2.0);
                 }
@@ -153,6 +181,8 @@ impl LucasKanade {
         let wide = side + 2;
         prev.levels()[level].sample_grid(at.x - r - 1.0, at.y - r - 1.0, wide, wide, &mut self.rim);
         let (mut gxx, mut gxy, mut gyy) = (0.0f32, 0.0f32, 0.0f32);
+        // Structure tensor times offset from the centre, for the anchor.
+        let (mut mx, mut my) = (0.0f32, 0.0f32);
         for row in 0..side {
             for col in 0..side {
                 let i = (row + 1) * wide + col + 1;
@@ -173,6 +203,9 @@ impl LucasKanade {
                 gxx += dx * dx;
                 gxy += dx * dy;
                 gyy += dy * dy;
+                let (ox, oy) = (col as f32 - r, row as f32 - r);
+                mx += dx * dx * ox + dx * dy * oy;
+                my += dx * dy * ox + dy * dy * oy;
             }
         }
         let area = (side * side) as f32;
@@ -182,6 +215,8 @@ impl LucasKanade {
         if min_eig.is_nan() || min_eig < self.params.min_eigenvalue || det <= f32::EPSILON {
             return false;
         }
+        // Under a flow u0 + s (x - centre), the solution is u0 + s * lean.
+        self.lean = Point::new((gyy * mx - gxy * my) / det, (gxx * my - gxy * mx) / det);
         let mut last_step = Point::default();
         let target = &next.levels()[level];
         for iteration in 0..self.params.max_iterations {
@@ -235,17 +270,20 @@ mod tests {
         let from = [Point::new(60.0, 50.0), Point::new(100.0, 70.0)];
         let mut to = [Point::default(); 2];
         let mut found = [false; 2];
-        let mut lk = LucasKanade::new(LucasKanadeParams {
-            window_radius: 4,
-            epsilon: 0.01,
-            ..Default::default()
-        });
-        lk.track(&prev, &next, &from, &mut to, &mut found);
-        for (p, q) in from.iter().zip(&to) {
-            assert!(
-                (q.x - p.x - dx).abs() < 0.15 && (q.y - p.y - dy).abs() < 0.15,
-                "{p:?} -> {q:?}"
-            );
+        for finest_window_radius in [None, Some(1)] {
+            let mut lk = LucasKanade::new(LucasKanadeParams {
+                window_radius: 4,
+                epsilon: 0.01,
+                finest_window_radius,
+                ..Default::default()
+            });
+            lk.track(&prev, &next, &from, &mut to, &mut found, None);
+            for (p, q) in from.iter().zip(&to) {
+                assert!(
+                    (q.x - p.x - dx).abs() < 0.15 && (q.y - p.y - dy).abs() < 0.15,
+                    "{finest_window_radius:?}: {p:?} -> {q:?}"
+                );
+            }
         }
         assert_eq!(found, [true, true]);
     }
@@ -261,6 +299,7 @@ mod tests {
             &[Point::new(30.0, 30.0)],
             &mut to,
             &mut found,
+            None,
         );
         assert_eq!(found, [false]);
     }

@@ -84,15 +84,37 @@ impl Detector {
     /// Object boxes in `image`, in its pixels, clipped to it, after NMS
     /// (IoU [`NMS_IOU`]), score >= [`MIN_SCORE`], best first.
     pub fn detect(&self, image: &RgbImage) -> Result<Vec<ScoredBox>> {
-        let x = input_tensor(&[image], self.config().input_size(), &self.device)?;
+        Ok(self.detect_batch(&[image])?.pop().expect("one result per image"))
+    }
+
+    /// [`Detector::detect`] on each of `images` (any sizes) in one forward
+    /// pass: the way to evaluate many frames, since a batch amortises the
+    /// per-call cost of every layer.
+    pub fn detect_batch(&self, images: &[&RgbImage]) -> Result<Vec<Vec<ScoredBox>>> {
+        let x = input_tensor(images, self.config().input_size(), &self.device)?;
         let (loc, conf) = self.ssd.forward_t(&x, false)?;
-        let scores: Vec<f32> = candle_nn::ops::softmax_last_dim(&conf.squeeze(0)?)?
+        let priors = self.priors.len();
+        let scores: Vec<f32> = candle_nn::ops::softmax_last_dim(&conf)?
             .narrow(D::Minus1, 1, 1)?
             .flatten_all()?
             .to_vec1()?;
         let offsets: Vec<f32> = loc.flatten_all()?.to_vec1()?;
+        Ok(images
+            .iter()
+            .enumerate()
+            .map(|(n, image)| {
+                let range = n * priors..(n + 1) * priors;
+                self.boxes(image, &scores[range.clone()], &offsets[4 * range.start..4 * range.end])
+            })
+            .collect())
+    }
+
+    /// One image's scored boxes from its per-prior object scores and
+    /// offsets (four per prior).
+    fn boxes(&self, image: &RgbImage, scores: &[f32], offsets: &[f32]) -> Vec<ScoredBox> {
         let mut candidates: Vec<(usize, f32)> = scores
-            .into_iter()
+            .iter()
+            .copied()
             .enumerate()
             .filter(|&(_, s)| s as f64 >= MIN_SCORE)
             .collect();
@@ -116,6 +138,31 @@ impl Detector {
                 })
             })
             .collect();
-        Ok(nms(boxes, NMS_IOU, TOP_K))
+        nms(boxes, NMS_IOU, TOP_K)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_nn::VarMap;
+
+    #[test]
+    fn a_batch_detects_as_each_image_alone_in_its_own_pixels() -> Result<()> {
+        let dev = Device::Cpu;
+        let varmap = VarMap::new();
+        let ssd = Ssd::new(VarBuilder::from_varmap(&varmap, DType::F32, &dev), SsdConfig::Tiny)?;
+        let detector = Detector::new(ssd, dev);
+        let a = RgbImage::from_fn(200, 100, |x, y| image::Rgb([(x % 256) as u8, (y * 2) as u8, 40]));
+        let b = RgbImage::from_fn(96, 96, |x, y| image::Rgb([90, (x * y % 256) as u8, 200]));
+        let batch = detector.detect_batch(&[&a, &b])?;
+        assert_eq!(batch.len(), 2);
+        assert_eq!(batch[0], detector.detect(&a)?);
+        assert_eq!(batch[1], detector.detect(&b)?);
+        assert!(!batch[0].is_empty());
+        for d in &batch[0] {
+            assert!(d.bbox.right() <= 200.0 && d.bbox.bottom() <= 100.0, "{d:?}");
+        }
+        Ok(())
     }
 }

@@ -8,7 +8,9 @@
 //!   dilated fc6, L2-normalised conv4_3), 30.4 G multiply-adds per image;
 //! - `ssd-light` (the default): a dense, narrow VGG-style stack with
 //!   BatchNorm and stride-2 convolutions instead of pools, for CPU real time
-//!   (see [`SsdConfig::Light`]).
+//!   (see [`SsdConfig::Light`]);
+//! - `ssd-tiny`: some 40 thousand parameters on a 96 px input, for tests and
+//!   smoke runs of the training loop, never for results.
 
 use super::ops::{self, ConvGeometry};
 use super::priors::PriorConfig;
@@ -64,6 +66,9 @@ const fn conv(out: usize, k: usize, s: usize, p: usize, bn: bool) -> Layer {
     }
 }
 
+/// The feature-map sides of [`SsdConfig::Tiny`].
+const TINY_MAPS: [usize; 3] = [12, 6, 3];
+
 const SOURCE: Layer = Layer::Source { l2norm: false };
 const POOL: Layer = Layer::Pool {
     kernel: 2,
@@ -84,17 +89,24 @@ pub enum SsdConfig {
     /// runs grouped convolutions one group at a time; 1.84 M
     /// parameters and 0.44 G multiply-adds per image ([`Ssd::macs`]).
     Light,
+    /// A toy for tests and `--quick` smoke runs: 96 x 96 input, five
+    /// stride-2 convolutions of 8 to 32 channels with BatchNorm, three maps
+    /// (12, 6, 3) with the SSD paper's regular default boxes. It exercises
+    /// every code path of training and inference in milliseconds; it does not
+    /// learn anything worth measuring.
+    Tiny,
 }
 
 impl SsdConfig {
     /// Every configuration.
-    pub const ALL: [SsdConfig; 2] = [SsdConfig::Ssd300Vgg16, SsdConfig::Light];
+    pub const ALL: [SsdConfig; 3] = [SsdConfig::Ssd300Vgg16, SsdConfig::Light, SsdConfig::Tiny];
 
     /// The name used on the command line and in checkpoints.
     pub fn name(&self) -> &'static str {
         match self {
             SsdConfig::Ssd300Vgg16 => "ssd300-vgg16",
             SsdConfig::Light => "ssd-light",
+            SsdConfig::Tiny => "ssd-tiny",
         }
     }
 
@@ -105,12 +117,18 @@ impl SsdConfig {
 
     /// Side of the square input, in pixels.
     pub fn input_size(&self) -> usize {
-        300
+        match self {
+            SsdConfig::Ssd300Vgg16 | SsdConfig::Light => 300,
+            SsdConfig::Tiny => 96,
+        }
     }
 
     /// The default boxes, one layer per [`Layer::Source`].
     pub fn priors(&self) -> PriorConfig {
-        PriorConfig::ssd300()
+        match self {
+            SsdConfig::Ssd300Vgg16 | SsdConfig::Light => PriorConfig::ssd300(),
+            SsdConfig::Tiny => PriorConfig::regular(&TINY_MAPS, 0.2, 0.9),
+        }
     }
 
     /// The backbone, input to last source.
@@ -169,6 +187,10 @@ impl SsdConfig {
                 l.extend([conv(64, 1, 1, 0, true), conv(128, 3, 1, 0, true), SOURCE]); // 3
                 l.extend([conv(64, 1, 1, 0, true), conv(128, 3, 1, 0, true), SOURCE]); // 1
                 l
+            }
+            SsdConfig::Tiny => {
+                let c = |out| conv(out, 3, 2, 1, true);
+                vec![c(8), c(16), c(16), SOURCE, c(32), SOURCE, c(32), SOURCE] // 96 -> 12, 6, 3
             }
         }
     }
@@ -449,6 +471,22 @@ mod tests {
         assert_eq!(conf.dims(), [1, 8732, NUM_CLASSES]);
         let params: usize = varmap.all_vars().iter().map(|v| v.elem_count()).sum();
         assert!((1_000_000..2_000_000).contains(&params), "{params}");
+        Ok(())
+    }
+
+    #[test]
+    fn tiny_is_tiny_and_outputs_one_row_per_prior() -> Result<()> {
+        let dev = Device::Cpu;
+        let varmap = VarMap::new();
+        let ssd = Ssd::new(VarBuilder::from_varmap(&varmap, DType::F32, &dev), SsdConfig::Tiny)?;
+        let x = Tensor::randn(0f32, 1.0, (2, 3, 96, 96), &dev)?;
+        let (loc, conf) = ssd.forward_t(&x, false)?;
+        let priors = (12 * 12 + 6 * 6 + 3 * 3) * 6;
+        assert_eq!(SsdConfig::Tiny.priors().count(), priors);
+        assert_eq!(loc.dims(), [2, priors, 4]);
+        assert_eq!(conf.dims(), [2, priors, NUM_CLASSES]);
+        let params: usize = varmap.all_vars().iter().map(|v| v.elem_count()).sum();
+        assert!(params < 50_000, "{params}");
         Ok(())
     }
 }

@@ -7,9 +7,12 @@
 //! - [`scenario`]: the procedural aerial renderer (ToOT scenarios and
 //!   pretraining data);
 //! - [`track`]: the `Tracker` interface and Median Flow;
-//! - [`detect`]: the SSD detector; [`train`]: its training and checkpoints.
+//! - [`detect`]: the SSD detector; [`train`]: its training and checkpoints;
+//! - [`segment`]: the click segmenter;
+//! - [`engine`]: the ToOT state machine (click -> box -> tracker -> rounds).
 
 pub mod detect;
+pub mod engine;
 pub mod geometry;
 pub mod metrics;
 pub mod scenario;

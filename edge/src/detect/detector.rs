@@ -104,7 +104,11 @@ impl Detector {
             .enumerate()
             .map(|(n, image)| {
                 let range = n * priors..(n + 1) * priors;
-                self.boxes(image, &scores[range.clone()], &offsets[4 * range.start..4 * range.end])
+                self.boxes(
+                    image,
+                    &scores[range.clone()],
+                    &offsets[4 * range.start..4 * range.end],
+                )
             })
             .collect())
     }
@@ -151,7 +155,10 @@ mod tests {
     fn a_batch_detects_as_each_image_alone_in_its_own_pixels() -> Result<()> {
         let dev = Device::Cpu;
         let varmap = VarMap::new();
-        let ssd = Ssd::new(VarBuilder::from_varmap(&varmap, DType::F32, &dev), SsdConfig::Tiny)?;
+        let ssd = Ssd::new(
+            VarBuilder::from_varmap(&varmap, DType::F32, &dev),
+            SsdConfig::Tiny,
+        )?;
         let detector = Detector::new(ssd, dev);
         let a = RgbImage::from_fn(200, 100, |x, y| image::Rgb([(x % 256) as u8, (y * 2) as u8, 40]));
         let b = RgbImage::from_fn(96, 96, |x, y| image::Rgb([90, (x * y % 256) as u8, 200]));

@@ -478,7 +478,10 @@ mod tests {
     fn tiny_is_tiny_and_outputs_one_row_per_prior() -> Result<()> {
         let dev = Device::Cpu;
         let varmap = VarMap::new();
-        let ssd = Ssd::new(VarBuilder::from_varmap(&varmap, DType::F32, &dev), SsdConfig::Tiny)?;
+        let ssd = Ssd::new(
+            VarBuilder::from_varmap(&varmap, DType::F32, &dev),
+            SsdConfig::Tiny,
+        )?;
         let x = Tensor::randn(0f32, 1.0, (2, 3, 96, 96), &dev)?;
         let (loc, conf) = ssd.forward_t(&x, false)?;
         let priors = (12 * 12 + 6 * 6 + 3 * 3) * 6;

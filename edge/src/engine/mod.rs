@@ -1,0 +1,247 @@
+//! The ToOT engine: the training-event state machine of the paper's
+//! Figure 4, as pure logic over frames and user input fed from outside (a
+//! replayed sequence folder in `toot` and the tests, later a live source
+//! and a network client in the edge server).
+//!
+//! ```text
+//!             annotate: click -> segmenter box (or a drawn box)
+//!                       -> tracker init -> training round
+//!   +---------+  init ok   +----------+  advance: update ok -> click at the
+//!   | Waiting | ---------> | Tracking |  tracked box's centre -> segmenter
+//!   +---------+ <--------- +----------+  box -> training round
+//!        advance: update fails, or the user stops tracking
+//! ```
+//!
+//! Each frame is fed exactly once, either with the user's input on it
+//! ([`Engine::annotate`]) or without ([`Engine::advance`]). Without a
+//! tracker the engine stays `Waiting` and every training event comes from
+//! the user (the paper's `bbox` and `click` strategies).
+//!
+//! Frame intake never waits for training. At most one round runs at a time;
+//! a training event that finds the [`RoundRunner`] busy is dropped (and
+//! counted in [`Counters::dropped`]) rather than queued, because a queued
+//! frame would train late on a stale view while newer frames keep coming.
+//! The tracker still sees every frame, so it keeps the target across the
+//! dropped rounds; a tracked frame whose round would be dropped is not even
+//! segmented. A user's annotation that arrives while a round runs still
+//! starts the tracker; only its own round is dropped.
+
+mod parts;
+
+pub use parts::{ClickSegmenter, RoundRunner};
+
+use crate::geometry::BBox;
+use crate::segment::SegmentError;
+use crate::track::{TrackFailure, Tracker};
+use image::RgbImage;
+use serde::Serialize;
+use std::sync::Arc;
+
+/// What the user gave on a frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Annotation {
+    /// A click on the target, in frame pixels: the segmenter makes its box.
+    Click {
+        /// Column.
+        x: f64,
+        /// Row.
+        y: f64,
+    },
+    /// A box drawn around the target (the paper's manual-box baseline).
+    Box(BBox),
+}
+
+/// Whether the engine follows a target on its own.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum State {
+    /// No target: training waits for the user.
+    Waiting,
+    /// The tracker holds the target: every frame it follows it on is a
+    /// training event.
+    Tracking,
+}
+
+/// What happened to the training event of a frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RoundOutcome {
+    /// The frame made no training event.
+    NoEvent,
+    /// A round started on the frame with this target box.
+    Started(BBox),
+    /// A round was due but the runner was busy (see the module docs).
+    Dropped,
+}
+
+/// The engine's answer for one frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Step {
+    /// The tracker on this frame: on an annotation the box it was started
+    /// from (or why it refused it), otherwise its update; `None` when no
+    /// tracker ran.
+    pub tracker: Option<Result<BBox, TrackFailure>>,
+    /// The frame's training event.
+    pub round: RoundOutcome,
+}
+
+impl Step {
+    /// True when a round started on this frame.
+    pub fn trained(&self) -> bool {
+        matches!(self.round, RoundOutcome::Started(_))
+    }
+}
+
+/// Running totals, for status reports.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Counters {
+    /// Frames fed, annotated or not.
+    pub frames: u64,
+    /// User annotations (the paper's `u_i = 1`).
+    pub annotations: u64,
+    /// Rounds started.
+    pub rounds: u64,
+    /// Training events dropped because a round was running.
+    pub dropped: u64,
+}
+
+/// Why the engine could not handle a frame. A click the segmenter refuses
+/// changes nothing; when a round (or a tracked frame's segmentation) fails,
+/// the frame still counts and the tracker keeps, or has just taken, the
+/// target.
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError {
+    /// The segmenter refused a click.
+    #[error("segmenting the click at ({x:.1}, {y:.1}): {source}")]
+    Segment {
+        /// Click column.
+        x: f64,
+        /// Click row.
+        y: f64,
+        /// The segmenter's error.
+        #[source]
+        source: SegmentError,
+    },
+    /// The round runner failed.
+    #[error("training round: {0}")]
+    Round(#[source] candle_core::Error),
+}
+
+/// The state machine over a segmenter `S`, an optional tracker `T` and a
+/// round runner `R` (see the [module docs](self)).
+pub struct Engine<S, T, R> {
+    segmenter: S,
+    tracker: Option<T>,
+    runner: R,
+    state: State,
+    counters: Counters,
+}
+
+impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
+    /// An engine, `Waiting`; without `tracker` it never leaves that state.
+    pub fn new(segmenter: S, tracker: Option<T>, runner: R) -> Self {
+        Self {
+            segmenter,
+            tracker,
+            runner,
+            state: State::Waiting,
+            counters: Counters::default(),
+        }
+    }
+
+    /// Whether a target is being followed.
+    pub fn state(&self) -> State {
+        self.state
+    }
+
+    /// The running totals.
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    /// The round runner (the trainer, to evaluate or save it).
+    pub fn runner(&self) -> &R {
+        &self.runner
+    }
+
+    /// `frame` with the user's `annotation` on it: the target's box (from
+    /// the segmenter for a click), the tracker started on it, and a round.
+    pub fn annotate(&mut self, frame: &Arc<RgbImage>, annotation: Annotation) -> Result<Step, EngineError> {
+        let target = match annotation {
+            Annotation::Click { x, y } => self.segment(frame, (x, y))?,
+            Annotation::Box(target) => target,
+        };
+        self.counters.frames += 1;
+        self.counters.annotations += 1;
+        let tracker = self
+            .tracker
+            .as_mut()
+            .map(|t| t.init(frame, target).map(|()| target));
+        self.state = match tracker {
+            Some(Ok(_)) => State::Tracking,
+            _ => State::Waiting,
+        };
+        let round = if self.runner.is_idle() {
+            self.start_round(frame, target)?
+        } else {
+            self.drop_event()
+        };
+        Ok(Step { tracker, round })
+    }
+
+    /// `frame` without user input: while tracking, the tracker follows the
+    /// target and, where it holds it, the centre of its box (of the part in
+    /// the frame) is a new click, segmented and trained on.
+    pub fn advance(&mut self, frame: &Arc<RgbImage>) -> Result<Step, EngineError> {
+        self.counters.frames += 1;
+        let idle = Step {
+            tracker: None,
+            round: RoundOutcome::NoEvent,
+        };
+        let (State::Tracking, Some(tracker)) = (self.state, self.tracker.as_mut()) else {
+            return Ok(idle);
+        };
+        let (w, h) = (frame.width() as f64, frame.height() as f64);
+        let update = tracker.update(frame);
+        let visible = update.and_then(|b| b.clip(w, h).ok_or(TrackFailure::LeftFrame));
+        let tracker = Some(visible.and(update));
+        let Ok(visible) = visible else {
+            self.state = State::Waiting;
+            return Ok(Step { tracker, ..idle });
+        };
+        let round = if self.runner.is_idle() {
+            let target = self.segment(frame, visible.center())?;
+            self.start_round(frame, target)?
+        } else {
+            self.drop_event()
+        };
+        Ok(Step { tracker, round })
+    }
+
+    /// The user says the tracker has lost the target: back to `Waiting`
+    /// until the next annotation.
+    pub fn stop_tracking(&mut self) {
+        self.state = State::Waiting;
+    }
+
+    fn segment(&self, frame: &RgbImage, (x, y): (f64, f64)) -> Result<BBox, EngineError> {
+        self.segmenter
+            .click_box(frame, (x, y))
+            .map_err(|source| EngineError::Segment { x, y, source })
+    }
+
+    fn start_round(&mut self, frame: &Arc<RgbImage>, target: BBox) -> Result<RoundOutcome, EngineError> {
+        self.runner
+            .start_round(frame, target)
+            .map_err(EngineError::Round)?;
+        self.counters.rounds += 1;
+        Ok(RoundOutcome::Started(target))
+    }
+
+    fn drop_event(&mut self) -> RoundOutcome {
+        self.counters.dropped += 1;
+        RoundOutcome::Dropped
+    }
+}
+
+#[cfg(test)]
+mod tests;

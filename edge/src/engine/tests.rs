@@ -1,0 +1,282 @@
+//! Every transition of the state machine, on fakes: a segmenter that boxes
+//! a fixed square around each click, a tracker that plays a script, and a
+//! runner that records its rounds and can be made busy.
+
+use super::*;
+use std::cell::RefCell;
+use std::collections::VecDeque;
+
+const SIDE: u32 = 64;
+
+/// Boxes a 10 x 10 square around each click and remembers the clicks.
+#[derive(Default)]
+struct SquareSegmenter {
+    clicks: RefCell<Vec<(f64, f64)>>,
+}
+
+impl ClickSegmenter for &SquareSegmenter {
+    fn click_box(&self, frame: &RgbImage, click: (f64, f64)) -> Result<BBox, SegmentError> {
+        let (width, height) = frame.dimensions();
+        if !(0.0..width as f64).contains(&click.0) || !(0.0..height as f64).contains(&click.1) {
+            return Err(SegmentError::OutsideFrame {
+                x: click.0,
+                y: click.1,
+                width,
+                height,
+            });
+        }
+        self.clicks.borrow_mut().push(click);
+        Ok(BBox::from_center(click.0, click.1, 10.0, 10.0))
+    }
+}
+
+/// Accepts or refuses inits as told and plays back scripted updates.
+#[derive(Default)]
+struct ScriptedTracker {
+    refuse_init: bool,
+    inits: Vec<BBox>,
+    updates: VecDeque<Result<BBox, TrackFailure>>,
+}
+
+impl Tracker for ScriptedTracker {
+    fn init(&mut self, _: &RgbImage, target: BBox) -> Result<(), TrackFailure> {
+        self.inits.push(target);
+        if self.refuse_init {
+            Err(TrackFailure::Degenerate)
+        } else {
+            Ok(())
+        }
+    }
+
+    fn update(&mut self, _: &RgbImage) -> Result<BBox, TrackFailure> {
+        self.updates.pop_front().expect("update past the script")
+    }
+}
+
+/// Records the target of every round; refuses new rounds while `busy`.
+#[derive(Default)]
+struct RecordingRunner {
+    busy: bool,
+    fail: bool,
+    rounds: Vec<BBox>,
+}
+
+impl RoundRunner for RecordingRunner {
+    fn is_idle(&self) -> bool {
+        !self.busy
+    }
+
+    fn start_round(&mut self, _: &Arc<RgbImage>, target: BBox) -> candle_core::Result<()> {
+        if self.fail {
+            candle_core::bail!("out of memory");
+        }
+        self.rounds.push(target);
+        Ok(())
+    }
+}
+
+type TestEngine<'a> = Engine<&'a SquareSegmenter, ScriptedTracker, RecordingRunner>;
+
+fn frame() -> Arc<RgbImage> {
+    Arc::new(RgbImage::new(SIDE, SIDE))
+}
+
+fn engine<'a>(segmenter: &'a SquareSegmenter, updates: &[Result<BBox, TrackFailure>]) -> TestEngine<'a> {
+    let tracker = ScriptedTracker {
+        updates: updates.iter().copied().collect(),
+        ..Default::default()
+    };
+    Engine::new(segmenter, Some(tracker), RecordingRunner::default())
+}
+
+fn tracker<'e>(engine: &'e TestEngine) -> &'e ScriptedTracker {
+    engine.tracker.as_ref().expect("a tracker")
+}
+
+const CLICK: Annotation = Annotation::Click { x: 20.0, y: 30.0 };
+
+#[test]
+fn waiting_frames_do_nothing() {
+    let seg = SquareSegmenter::default();
+    let mut e = engine(&seg, &[]);
+    let step = e.advance(&frame()).unwrap();
+    assert_eq!(step.tracker, None);
+    assert_eq!(step.round, RoundOutcome::NoEvent);
+    assert!(!step.trained());
+    assert_eq!(e.state(), State::Waiting);
+    assert_eq!(
+        e.counters(),
+        Counters {
+            frames: 1,
+            ..Counters::default()
+        }
+    );
+}
+
+#[test]
+fn a_click_is_segmented_starts_the_tracker_and_trains() {
+    let seg = SquareSegmenter::default();
+    let mut e = engine(&seg, &[]);
+    let step = e.annotate(&frame(), CLICK).unwrap();
+    let target = BBox::from_center(20.0, 30.0, 10.0, 10.0);
+    assert_eq!(*seg.clicks.borrow(), [(20.0, 30.0)]);
+    assert_eq!(tracker(&e).inits, [target]);
+    assert_eq!(step.tracker, Some(Ok(target)));
+    assert_eq!(step.round, RoundOutcome::Started(target));
+    assert_eq!(e.runner().rounds, [target]);
+    assert_eq!(e.state(), State::Tracking);
+    assert_eq!(
+        e.counters(),
+        Counters {
+            frames: 1,
+            annotations: 1,
+            rounds: 1,
+            dropped: 0
+        }
+    );
+}
+
+#[test]
+fn a_drawn_box_skips_the_segmenter() {
+    let seg = SquareSegmenter::default();
+    let mut e = engine(&seg, &[]);
+    let drawn = BBox::new(5.0, 6.0, 20.0, 12.0);
+    let step = e.annotate(&frame(), Annotation::Box(drawn)).unwrap();
+    assert!(seg.clicks.borrow().is_empty());
+    assert_eq!(step.round, RoundOutcome::Started(drawn));
+    assert_eq!(tracker(&e).inits, [drawn]);
+}
+
+#[test]
+fn a_refused_init_still_trains_but_waits() {
+    let seg = SquareSegmenter::default();
+    let mut e = engine(&seg, &[]);
+    e.tracker.as_mut().unwrap().refuse_init = true;
+    let step = e.annotate(&frame(), CLICK).unwrap();
+    assert_eq!(step.tracker, Some(Err(TrackFailure::Degenerate)));
+    assert!(step.trained());
+    assert_eq!(e.state(), State::Waiting);
+    // Waiting: the next frame does not touch the tracker.
+    assert_eq!(e.advance(&frame()).unwrap().tracker, None);
+}
+
+#[test]
+fn a_held_target_becomes_a_new_click_at_the_tracked_centre() {
+    let seg = SquareSegmenter::default();
+    let tracked = BBox::new(30.0, 20.0, 16.0, 8.0);
+    let mut e = engine(&seg, &[Ok(tracked)]);
+    e.annotate(&frame(), CLICK).unwrap();
+    let step = e.advance(&frame()).unwrap();
+    assert_eq!(step.tracker, Some(Ok(tracked)));
+    assert_eq!(seg.clicks.borrow()[1], (38.0, 24.0));
+    let segmented = BBox::from_center(38.0, 24.0, 10.0, 10.0);
+    assert_eq!(step.round, RoundOutcome::Started(segmented));
+    assert_eq!(e.runner().rounds[1], segmented);
+    assert_eq!(e.state(), State::Tracking);
+    assert_eq!((e.counters().annotations, e.counters().rounds), (1, 2));
+}
+
+#[test]
+fn a_box_partly_off_the_frame_clicks_its_visible_centre() {
+    let seg = SquareSegmenter::default();
+    let tracked = BBox::new(54.0, 10.0, 20.0, 10.0); // 10 of 20 columns inside
+    let mut e = engine(&seg, &[Ok(tracked)]);
+    e.annotate(&frame(), CLICK).unwrap();
+    e.advance(&frame()).unwrap();
+    assert_eq!(seg.clicks.borrow()[1], (59.0, 15.0));
+}
+
+#[test]
+fn a_lost_target_waits_for_the_user() {
+    let seg = SquareSegmenter::default();
+    let outside = BBox::new(70.0, 10.0, 10.0, 10.0);
+    let mut e = engine(&seg, &[Err(TrackFailure::NoPoints), Ok(outside)]);
+    e.annotate(&frame(), CLICK).unwrap();
+    let step = e.advance(&frame()).unwrap();
+    assert_eq!(step.tracker, Some(Err(TrackFailure::NoPoints)));
+    assert_eq!(step.round, RoundOutcome::NoEvent);
+    assert_eq!(e.state(), State::Waiting);
+    assert_eq!(
+        e.advance(&frame()).unwrap().tracker,
+        None,
+        "no update while waiting"
+    );
+
+    // A box with no pixel in the frame is a failure too.
+    e.annotate(&frame(), CLICK).unwrap();
+    let step = e.advance(&frame()).unwrap();
+    assert_eq!(step.tracker, Some(Err(TrackFailure::LeftFrame)));
+    assert_eq!(e.state(), State::Waiting);
+    assert_eq!(e.runner().rounds.len(), 2, "only the two clicks trained");
+}
+
+#[test]
+fn the_user_can_stop_a_wrong_track() {
+    let seg = SquareSegmenter::default();
+    let mut e = engine(&seg, &[]);
+    e.annotate(&frame(), CLICK).unwrap();
+    e.stop_tracking();
+    assert_eq!(e.state(), State::Waiting);
+    assert_eq!(e.advance(&frame()).unwrap().tracker, None);
+}
+
+#[test]
+fn a_busy_runner_drops_events_but_the_tracker_sees_every_frame() {
+    let seg = SquareSegmenter::default();
+    let tracked = BBox::new(30.0, 20.0, 16.0, 8.0);
+    let mut e = engine(&seg, &[Ok(tracked), Ok(tracked)]);
+    e.annotate(&frame(), CLICK).unwrap();
+    e.runner.busy = true;
+    let step = e.advance(&frame()).unwrap();
+    assert_eq!(step.tracker, Some(Ok(tracked)));
+    assert_eq!(step.round, RoundOutcome::Dropped);
+    assert_eq!(seg.clicks.borrow().len(), 1, "a dropped frame is not segmented");
+    // A click while busy still restarts the tracker; its round is dropped.
+    let step = e.annotate(&frame(), CLICK).unwrap();
+    assert_eq!(step.round, RoundOutcome::Dropped);
+    assert_eq!(tracker(&e).inits.len(), 2);
+    assert_eq!(e.state(), State::Tracking);
+    e.runner.busy = false;
+    assert!(e.advance(&frame()).unwrap().trained());
+    assert_eq!(
+        e.counters(),
+        Counters {
+            frames: 4,
+            annotations: 2,
+            rounds: 2,
+            dropped: 2
+        }
+    );
+}
+
+#[test]
+fn without_a_tracker_only_the_user_trains() {
+    let seg = SquareSegmenter::default();
+    let mut e: TestEngine = Engine::new(&seg, None, RecordingRunner::default());
+    let step = e.annotate(&frame(), CLICK).unwrap();
+    assert_eq!(step.tracker, None);
+    assert!(step.trained());
+    assert_eq!(e.state(), State::Waiting);
+    assert_eq!(e.advance(&frame()).unwrap().round, RoundOutcome::NoEvent);
+    assert_eq!(e.runner().rounds.len(), 1);
+}
+
+#[test]
+fn a_refused_click_changes_nothing_and_round_errors_surface() {
+    let seg = SquareSegmenter::default();
+    let mut e = engine(&seg, &[]);
+    let err = e
+        .annotate(&frame(), Annotation::Click { x: 64.0, y: 3.0 })
+        .unwrap_err();
+    assert!(
+        matches!(err, EngineError::Segment { x, .. } if x == 64.0),
+        "{err}"
+    );
+    assert_eq!((e.state(), e.counters()), (State::Waiting, Counters::default()));
+    assert!(tracker(&e).inits.is_empty());
+
+    e.runner.fail = true;
+    let err = e.annotate(&frame(), CLICK).unwrap_err();
+    assert!(err.to_string().contains("training round: out of memory"), "{err}");
+    assert_eq!(e.counters().rounds, 0);
+}

@@ -9,7 +9,8 @@
 //! - [`track`]: the `Tracker` interface and Median Flow;
 //! - [`detect`]: the SSD detector; [`train`]: its training and checkpoints;
 //! - [`segment`]: the click segmenter;
-//! - [`engine`]: the ToOT state machine (click -> box -> tracker -> rounds).
+//! - [`engine`]: the ToOT state machine (click -> box -> tracker -> rounds);
+//! - [`toot`]: the ToOT benchmark (strategies, scripted user, runs, figures).
 
 pub mod detect;
 pub mod engine;
@@ -18,5 +19,6 @@ pub mod metrics;
 pub mod scenario;
 pub mod segment;
 pub mod sequence;
+pub mod toot;
 pub mod track;
 pub mod train;

@@ -163,6 +163,11 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
         &self.runner
     }
 
+    /// Gives the round runner back (the trainer, when the engine is done).
+    pub fn into_runner(self) -> R {
+        self.runner
+    }
+
     /// `frame` with the user's `annotation` on it: the target's box (from
     /// the segmenter for a click), the tracker started on it, and a round.
     pub fn annotate(&mut self, frame: &Arc<RgbImage>, annotation: Annotation) -> Result<Step, EngineError> {

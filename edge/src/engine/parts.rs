@@ -14,6 +14,12 @@ pub trait ClickSegmenter {
     fn click_box(&self, frame: &RgbImage, click: (f64, f64)) -> Result<BBox, SegmentError>;
 }
 
+impl<S: ClickSegmenter + ?Sized> ClickSegmenter for &S {
+    fn click_box(&self, frame: &RgbImage, click: (f64, f64)) -> Result<BBox, SegmentError> {
+        (**self).click_box(frame, click)
+    }
+}
+
 impl ClickSegmenter for Segmenter {
     fn click_box(&self, frame: &RgbImage, click: (f64, f64)) -> Result<BBox, SegmentError> {
         Ok(self.box_for_click(frame, click)?.bbox)

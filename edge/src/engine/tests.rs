@@ -14,7 +14,7 @@ struct SquareSegmenter {
     clicks: RefCell<Vec<(f64, f64)>>,
 }
 
-impl ClickSegmenter for &SquareSegmenter {
+impl ClickSegmenter for SquareSegmenter {
     fn click_box(&self, frame: &RgbImage, click: (f64, f64)) -> Result<BBox, SegmentError> {
         let (width, height) = frame.dimensions();
         if !(0.0..width as f64).contains(&click.0) || !(0.0..height as f64).contains(&click.1) {

@@ -1,0 +1,111 @@
+//! The ToOT benchmark (paper Section V, the contract's `toot`): a strategy's
+//! scripted user drives the [engine](crate::engine) through the train phase
+//! of a scenario, the detector's AP on the test phase is measured before
+//! training and every K rounds, and the paper's figures (`P_0`, `P_max`,
+//! clicks to `P_f`, mean ITB) are read from the runs averaged round by round.
+//!
+//! - [`user`]: the scripted user, one rule for every strategy;
+//! - [`testset`]: the test phase in memory and batched AP;
+//! - [`rounds`]: a run's timeline, the mean over runs, `rounds.csv`;
+//! - [`run`]: the runs themselves and their summary.
+
+pub mod rounds;
+pub mod run;
+pub mod testset;
+pub mod user;
+
+pub use rounds::{Row, Timeline};
+pub use run::{Benchmark, Outcome, StartingWeights, Summary, TrainPhase};
+pub use testset::TestSet;
+
+use crate::engine::EngineError;
+use crate::metrics::BenefitError;
+use crate::sequence::SequenceError;
+use serde::Serialize;
+use std::path::PathBuf;
+
+/// The paper's training strategies (Section V-B).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Strategy {
+    /// Every target frame trains on its ground-truth box, one interaction
+    /// each (the paper's baseline).
+    Bbox,
+    /// Every target frame trains on the segmenter's box for a click at the
+    /// ground-truth centre.
+    Click,
+    /// Clicks only when the tracker has no target; trains on every frame
+    /// the tracker holds.
+    Track,
+}
+
+impl Strategy {
+    /// Every strategy.
+    pub const ALL: [Strategy; 3] = [Strategy::Bbox, Strategy::Click, Strategy::Track];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Strategy::Bbox => "bbox",
+            Strategy::Click => "click",
+            Strategy::Track => "track",
+        }
+    }
+
+    /// True when the engine runs a tracker for it.
+    pub fn tracks(self) -> bool {
+        self == Strategy::Track
+    }
+}
+
+/// Why a benchmark could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum TootError {
+    /// A sequence folder could not be read.
+    #[error(transparent)]
+    Sequence(#[from] SequenceError),
+    /// The engine failed on a train frame.
+    #[error("train frame {frame}: {source}")]
+    Engine {
+        /// The frame's 1-based index in its folder.
+        frame: usize,
+        /// The engine's error.
+        #[source]
+        source: EngineError,
+    },
+    /// The detector could not be built or evaluated.
+    #[error("run {run}, round {round}: detector: {source}")]
+    Detector {
+        /// The run, 1-based (0 for the starting weights' `P_0`).
+        run: usize,
+        /// Rounds trained when it failed.
+        round: usize,
+        /// The tensor error.
+        #[source]
+        source: candle_core::Error,
+    },
+    /// Runs that should share their timeline do not.
+    #[error("run {run} annotated or trained on other frames than run 1, so runs cannot be averaged round by round")]
+    RunsDiffer {
+        /// The first run that differs, 1-based.
+        run: usize,
+    },
+    /// The rounds do not form a training curve.
+    #[error(transparent)]
+    Curve(#[from] BenefitError),
+    /// An output file could not be written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The request makes no sense (no runs, no frames, a zero grid).
+    #[error("invalid benchmark: {0}")]
+    Invalid(String),
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,269 @@
+//! The benchmark's runs: each starts from the same weights with its own seed
+//! (the augmentation's), feeds every train frame through the scripted user
+//! and the engine, one round per training event (the paper's clock: a frame
+//! a second, a round per frame, so nothing is dropped), and evaluates `P` on
+//! the test phase at round 0, every `eval_every` rounds and after the last
+//! frame. The summary is read from the runs' mean timeline.
+
+use super::rounds::{self, Row, Timeline};
+use super::user::feed;
+use super::{Strategy, TestSet, TootError};
+use crate::detect::{Detector, SsdConfig};
+use crate::engine::{ClickSegmenter, Engine};
+use crate::sequence::Sequence;
+use crate::track::{MedianFlow, MedianFlowParams};
+use crate::train::{AdamParams, Trainer};
+use candle_core::{Device, Tensor};
+use serde::Serialize;
+use std::collections::HashMap;
+use std::ops::Range;
+
+/// The weights every run starts from, and the optimizer settings of the
+/// runs' rounds (each run gets a fresh optimizer).
+pub struct StartingWeights {
+    config: SsdConfig,
+    weights: HashMap<String, Tensor>,
+    device: Device,
+    adam: AdamParams,
+}
+
+impl StartingWeights {
+    /// `trainer`'s current weights (a loaded checkpoint, or a fresh network in
+    /// tests), trained on by rounds with `adam`.
+    pub fn of(trainer: &Trainer, adam: AdamParams) -> candle_core::Result<Self> {
+        Ok(Self {
+            config: trainer.config(),
+            weights: trainer.weights()?,
+            device: trainer.device().clone(),
+            adam,
+        })
+    }
+
+    /// The network's configuration.
+    pub fn config(&self) -> SsdConfig {
+        self.config
+    }
+
+    /// A trainer on these weights whose augmentation follows `seed`.
+    fn trainer(&self, seed: u64) -> candle_core::Result<Trainer> {
+        let mut trainer = Trainer::new(self.config, &self.device, self.adam, seed)?;
+        trainer.set_weights(&self.weights)?;
+        Ok(trainer)
+    }
+
+    /// The untrained detector.
+    fn detector(&self) -> candle_core::Result<Detector> {
+        Detector::from_tensors(self.config, self.weights.clone(), &self.device)
+    }
+}
+
+/// The train phase: frames `frames` of `seq`, in time order.
+pub struct TrainPhase<'a> {
+    /// The sequence folder.
+    pub seq: &'a Sequence,
+    /// The frames used, 0-based.
+    pub frames: Range<usize>,
+}
+
+/// What to run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Benchmark {
+    /// The strategy.
+    pub strategy: Strategy,
+    /// Runs to average; run `r` (1-based) uses seed `seed + r - 1`.
+    pub runs: usize,
+    /// Seed of the first run.
+    pub seed: u64,
+    /// `P` is evaluated every this many rounds (and at round 0 and the end).
+    pub eval_every: usize,
+    /// The final performance `P_f` the clicks are counted to, if any.
+    pub p_f: Option<f64>,
+}
+
+/// The contract's figures of a benchmark, over the runs' mean timeline.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    /// The strategy.
+    pub strategy: Strategy,
+    /// Runs averaged.
+    pub runs: usize,
+    /// AP before training.
+    pub p0: f64,
+    /// The highest evaluated mean AP.
+    pub p_max: f64,
+    /// The `P_f` asked for.
+    pub p_f: Option<f64>,
+    /// Rounds trained per run.
+    pub rounds: usize,
+    /// User interactions per run.
+    pub clicks_total: usize,
+    /// Interactions up to the round where the mean AP first reaches `P_f`
+    /// (null without `P_f` or when it is never reached).
+    pub clicks_to_p_f: Option<usize>,
+    /// Mean ITB over rounds `1..=f` (the whole run without `P_f`; null when
+    /// `P_f` is never reached or no interaction precedes it).
+    pub mean_itb: Option<f64>,
+}
+
+impl Summary {
+    /// The figures of `mean`, the mean timeline of `runs` runs of
+    /// `strategy`, with clicks counted to `p_f` when given.
+    pub fn of(strategy: Strategy, runs: usize, p_f: Option<f64>, mean: &[Row]) -> Result<Self, TootError> {
+        let curve = rounds::curve(mean)?;
+        let f = p_f.map(|p_f| curve.round_reaching(p_f));
+        let window_end = match f {
+            None => Some(curve.rounds()),
+            Some(reached) => reached,
+        };
+        Ok(Self {
+            strategy,
+            runs,
+            p0: curve.performance(0).expect("a curve has P_0"),
+            p_max: curve.p_max(),
+            p_f,
+            rounds: curve.rounds(),
+            clicks_total: mean.iter().filter(|r| r.u).count(),
+            clicks_to_p_f: f.flatten().map(|f| curve.clicks_until(f)),
+            mean_itb: window_end.and_then(|end| curve.mean_itb(1, end)),
+        })
+    }
+}
+
+/// A finished benchmark.
+pub struct Outcome {
+    /// Each run's timeline.
+    pub runs: Vec<Timeline>,
+    /// Their mean.
+    pub mean: Timeline,
+    /// The figures.
+    pub summary: Summary,
+    /// Run 1's trainer after its last round.
+    pub first_model: Trainer,
+}
+
+/// What every run of a benchmark shares.
+struct Phases<'a, S> {
+    segmenter: &'a S,
+    train: &'a TrainPhase<'a>,
+    test: &'a TestSet,
+    /// `P_0`, the same for every run.
+    p0: f64,
+}
+
+impl Benchmark {
+    /// Runs the benchmark from `start` on `train`, scoring on `test`.
+    /// `on_row` sees every row as it is made, with its run (1-based), for
+    /// progress reports.
+    pub fn run<S: ClickSegmenter>(
+        &self,
+        start: &StartingWeights,
+        segmenter: &S,
+        train: &TrainPhase,
+        test: &TestSet,
+        mut on_row: impl FnMut(usize, &Row),
+    ) -> Result<Outcome, TootError> {
+        self.validate(train, test)?;
+        let detector_error = |run, round| move |source| TootError::Detector { run, round, source };
+        let detector = start.detector().map_err(detector_error(0, 0))?;
+        let p0 = test.average_precision(&detector).map_err(detector_error(0, 0))?;
+        let phases = Phases {
+            segmenter,
+            train,
+            test,
+            p0,
+        };
+        let mut runs = Vec::with_capacity(self.runs);
+        let mut first_model = None;
+        for run in 1..=self.runs {
+            let seed = self.seed + run as u64 - 1;
+            let trainer = start.trainer(seed).map_err(detector_error(run, 0))?;
+            let (timeline, trainer) = self.one_run(run, trainer, &phases, &mut on_row)?;
+            runs.push(timeline);
+            first_model.get_or_insert(trainer);
+        }
+        let mean = rounds::mean(&runs)?;
+        Ok(Outcome {
+            summary: Summary::of(self.strategy, self.runs, self.p_f, &mean)?,
+            runs,
+            mean,
+            first_model: first_model.expect("at least one run"),
+        })
+    }
+
+    fn validate(&self, train: &TrainPhase, test: &TestSet) -> Result<(), TootError> {
+        let problem = if self.runs == 0 {
+            "no runs"
+        } else if self.eval_every == 0 {
+            "an evaluation grid of 0 rounds"
+        } else if train.frames.is_empty() || train.frames.end > train.seq.len() {
+            "train frames outside the sequence or none"
+        } else if test.positives() == 0 {
+            "no target in the test frames"
+        } else {
+            return Ok(());
+        };
+        Err(TootError::Invalid(problem.into()))
+    }
+
+    /// One run from `trainer`: its timeline and the trainer after it.
+    fn one_run<S: ClickSegmenter>(
+        &self,
+        run: usize,
+        trainer: Trainer,
+        phases: &Phases<S>,
+        on_row: &mut impl FnMut(usize, &Row),
+    ) -> Result<(Timeline, Trainer), TootError> {
+        let Phases {
+            segmenter,
+            train,
+            test,
+            p0,
+        } = *phases;
+        let tracker = self
+            .strategy
+            .tracks()
+            .then(|| MedianFlow::new(MedianFlowParams::default()));
+        let mut engine = Engine::new(segmenter, tracker, trainer);
+        let mut rows = Vec::with_capacity(train.frames.len() + 1);
+        let before = Row {
+            round: 0,
+            frame: 0,
+            u: false,
+            trained: false,
+            p: Some(p0),
+        };
+        on_row(run, &before);
+        rows.push(before);
+        let mut last_evaluated = 0;
+        for index in train.frames.clone() {
+            let frame = train.seq.frame(index)?;
+            let user =
+                feed(self.strategy, &mut engine, &frame, train.seq.truth(index)).map_err(|source| {
+                    TootError::Engine {
+                        frame: index + 1,
+                        source,
+                    }
+                })?;
+            let round = engine.counters().rounds as usize;
+            let due = user.step.trained() && round % self.eval_every == 0;
+            let last = index + 1 == train.frames.end;
+            let p = if due || (last && round != last_evaluated) {
+                last_evaluated = round;
+                let evaluate = || test.average_precision(&engine.runner().snapshot()?);
+                Some(evaluate().map_err(|source| TootError::Detector { run, round, source })?)
+            } else {
+                None
+            };
+            let row = Row {
+                round,
+                frame: index + 1,
+                u: user.annotated,
+                trained: user.step.trained(),
+                p,
+            };
+            on_row(run, &row);
+            rows.push(row);
+        }
+        Ok((rows, engine.into_runner()))
+    }
+}

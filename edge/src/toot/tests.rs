@@ -1,0 +1,297 @@
+//! The strategies' bookkeeping on a small rendered sequence with the tiny
+//! detector, and the timeline's averaging and CSV.
+
+use super::rounds::{self, write_csv, ROUNDS_HEADER};
+use super::*;
+use crate::detect::SsdConfig;
+use crate::engine::ClickSegmenter;
+use crate::geometry::BBox;
+use crate::scenario::{Phase, Scenario, ScenarioName, ScenarioSpec};
+use crate::segment::SegmentError;
+use crate::sequence::Sequence;
+use crate::track::{replay, MedianFlow, MedianFlowParams};
+use crate::train::{AdamParams, Trainer};
+use candle_core::Device;
+use image::RgbImage;
+use std::sync::OnceLock;
+
+/// Frames rendered; the first [`TRAIN`] train, the rest test. Few, since a
+/// round of even the tiny detector takes a good part of a second on
+/// candle's CPU convolutions in the dev profile.
+const FRAMES: usize = 12;
+const TRAIN: usize = 8;
+
+/// Boxes a square of [`SQUARE`] pixels around each click: a segmenter whose
+/// answers the test can predict.
+struct SquareSegmenter;
+const SQUARE: f64 = 24.0;
+
+fn square(click: (f64, f64)) -> BBox {
+    BBox::from_center(click.0, click.1, SQUARE, SQUARE)
+}
+
+impl ClickSegmenter for SquareSegmenter {
+    fn click_box(&self, _: &RgbImage, click: (f64, f64)) -> Result<BBox, SegmentError> {
+        Ok(square(click))
+    }
+}
+
+/// The small rendered sequence, rendered once for all the tests.
+fn rendered() -> Sequence {
+    static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
+    let dir = DIR.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let spec = ScenarioSpec {
+            frames: FRAMES,
+            width: 128,
+            height: 128,
+            detail: 0.08,
+            ..ScenarioSpec::new(ScenarioName::CarChaser, Phase::Train, 3)
+        };
+        Scenario::new(spec).unwrap().write(dir.path(), |_, _| {}).unwrap();
+        dir
+    });
+    Sequence::open(dir.path()).unwrap()
+}
+
+fn bench(strategy: Strategy, runs: usize) -> Benchmark {
+    Benchmark {
+        strategy,
+        runs,
+        seed: 4,
+        eval_every: 3,
+        p_f: None,
+    }
+}
+
+fn run(seq: &Sequence, bench: &Benchmark) -> Outcome {
+    let tiny = Trainer::new(SsdConfig::Tiny, &Device::Cpu, AdamParams::default(), 0).unwrap();
+    let start = StartingWeights::of(&tiny, AdamParams::default()).unwrap();
+    let train = TrainPhase {
+        seq,
+        frames: 0..TRAIN,
+    };
+    let test = TestSet::load(seq, TRAIN..FRAMES, SsdConfig::Tiny.input_size()).unwrap();
+    let mut seen = 0;
+    let outcome = bench
+        .run(&start, &SquareSegmenter, &train, &test, |_, _| seen += 1)
+        .unwrap();
+    assert_eq!(seen, bench.runs * (TRAIN + 1), "every row is reported");
+    outcome
+}
+
+/// Frames (1-based) of the rows where `pick` holds.
+fn frames(rows: &[Row], pick: impl Fn(&Row) -> bool) -> Vec<usize> {
+    rows.iter().filter(|r| pick(r)).map(|r| r.frame).collect()
+}
+
+/// What every strategy's timeline satisfies: rounds count the trained rows,
+/// annotations train, and P is evaluated at round 0, on every
+/// `eval_every`-th round and after the last frame unless its round already was.
+fn check_timeline(rows: &[Row], eval_every: usize) {
+    assert_eq!(rows.len(), TRAIN + 1);
+    assert_eq!((rows[0].round, rows[0].frame, rows[0].p.is_some()), (0, 0, true));
+    let mut last_evaluated = 0;
+    for pair in rows.windows(2) {
+        let (before, row) = (pair[0], pair[1]);
+        assert_eq!(row.frame, before.frame + 1);
+        assert_eq!(row.round, before.round + usize::from(row.trained), "{row:?}");
+        assert!(!row.u || row.trained, "an annotation trains: {row:?}");
+        let due = row.trained && row.round % eval_every == 0;
+        let end = row.frame == TRAIN && row.round != last_evaluated;
+        assert_eq!(row.p.is_some(), due || end, "{row:?}");
+        if row.p.is_some() {
+            last_evaluated = row.round;
+        }
+    }
+    assert!(rows.iter().filter_map(|r| r.p).all(|p| (0.0..=1.0).contains(&p)));
+}
+
+#[test]
+fn bbox_and_click_annotate_and_train_every_target_frame() {
+    let seq = rendered();
+    let targets: Vec<usize> = (0..TRAIN)
+        .filter(|&i| seq.truth(i).is_some())
+        .map(|i| i + 1)
+        .collect();
+    assert!(targets.len() >= 3, "the rendered car is on screen: {targets:?}");
+    for (strategy, runs) in [(Strategy::Bbox, 2), (Strategy::Click, 1)] {
+        let out = run(&seq, &bench(strategy, runs));
+        for rows in out.runs.iter().chain([&out.mean]) {
+            check_timeline(rows, 3);
+            assert_eq!(frames(rows, |r| r.u), targets, "{strategy:?}");
+            assert_eq!(frames(rows, |r| r.trained), targets, "{strategy:?}");
+        }
+        let s = &out.summary;
+        assert_eq!((s.strategy, s.runs, s.p_f), (strategy, runs, None));
+        assert_eq!((s.rounds, s.clicks_total), (targets.len(), targets.len()));
+        assert_eq!(s.clicks_to_p_f, None);
+        assert!(s.mean_itb.is_some() && s.p_max >= s.p0);
+        assert_eq!(out.first_model.rounds() as usize, targets.len());
+    }
+}
+
+#[test]
+fn track_clicks_as_the_contracts_scripted_user_and_trains_on_held_frames() {
+    let seq = rendered();
+    let out = run(&seq, &bench(Strategy::Track, 1));
+    let rows = &out.runs[0];
+    check_timeline(rows, 3);
+
+    // The `track` command's replay with the same boxes: the same clicks, and
+    // a round on each click and on each frame the tracker held. The replay
+    // is causal, so its records of the train frames ignore the later ones.
+    let mut tracker = MedianFlow::new(MedianFlowParams::default());
+    let expected = replay(&seq, &mut tracker, |_, truth| square(truth.center())).unwrap();
+    let records = &expected.records[..TRAIN];
+    let clicked: Vec<usize> = records
+        .iter()
+        .filter(|r| r.clicked)
+        .map(|r| r.frame + 1)
+        .collect();
+    let held: Vec<usize> = records
+        .iter()
+        .filter(|r| r.clicked || matches!(r.tracker, Some(Ok(_))))
+        .map(|r| r.frame + 1)
+        .collect();
+    assert!(!clicked.is_empty());
+    assert!(
+        held.len() > clicked.len(),
+        "the tracker adds rounds: {clicked:?} {held:?}"
+    );
+    assert_eq!(frames(rows, |r| r.u), clicked);
+    assert_eq!(frames(rows, |r| r.trained), held);
+    assert_eq!(out.summary.clicks_total, clicked.len());
+    assert_eq!(out.summary.rounds, held.len());
+}
+
+#[test]
+fn bad_requests_are_refused() {
+    let seq = rendered();
+    let tiny = Trainer::new(SsdConfig::Tiny, &Device::Cpu, AdamParams::default(), 0).unwrap();
+    let start = StartingWeights::of(&tiny, AdamParams::default()).unwrap();
+    let test = TestSet::load(&seq, TRAIN..FRAMES, 96).unwrap();
+    let train = TrainPhase {
+        seq: &seq,
+        frames: 0..TRAIN,
+    };
+    let refuse = |b: Benchmark, train: &TrainPhase| {
+        let err = b
+            .run(&start, &SquareSegmenter, train, &test, |_, _| {})
+            .err()
+            .unwrap();
+        assert!(matches!(err, TootError::Invalid(_)), "{err}");
+    };
+    refuse(bench(Strategy::Bbox, 0), &train);
+    refuse(
+        Benchmark {
+            eval_every: 0,
+            ..bench(Strategy::Bbox, 1)
+        },
+        &train,
+    );
+    let past_the_end = TrainPhase {
+        seq: &seq,
+        frames: 0..FRAMES + 1,
+    };
+    refuse(bench(Strategy::Bbox, 1), &past_the_end);
+}
+
+fn row(round: usize, frame: usize, u: bool, trained: bool, p: Option<f64>) -> Row {
+    Row {
+        round,
+        frame,
+        u,
+        trained,
+        p,
+    }
+}
+
+#[test]
+fn runs_average_row_by_row_into_the_papers_curve() {
+    let a = vec![
+        row(0, 0, false, false, Some(0.1)),
+        row(1, 1, true, true, None),
+        row(1, 2, false, false, None),
+        row(2, 3, false, true, Some(0.5)),
+    ];
+    let mut b = a.clone();
+    b[0].p = Some(0.1);
+    b[3].p = Some(0.3);
+    let mean = rounds::mean(&[a.clone(), b]).unwrap();
+    assert_eq!(mean[3].p, Some(0.4));
+    assert_eq!(mean[1].p, None);
+    let curve = rounds::curve(&mean).unwrap();
+    assert_eq!(curve.rounds(), 2);
+    assert!(curve.clicked(1) && !curve.clicked(2));
+    assert_eq!(
+        curve.performance(1),
+        Some(0.25),
+        "interpolated between rounds 0 and 2"
+    );
+
+    let mut other = a.clone();
+    other[2].u = true;
+    assert!(matches!(
+        rounds::mean(&[a, other]),
+        Err(TootError::RunsDiffer { run: 2 })
+    ));
+}
+
+#[test]
+fn the_summary_counts_clicks_to_p_f_and_the_itb_up_to_it() {
+    // Clicks on rounds 1 and 3 of 4; P evaluated at 0, 2 and 4.
+    let mean = vec![
+        row(0, 0, false, false, Some(0.1)),
+        row(1, 1, true, true, None),
+        row(1, 2, false, false, None),
+        row(2, 3, false, true, Some(0.3)),
+        row(3, 4, true, true, None),
+        row(4, 5, false, true, Some(0.6)),
+    ];
+    let summary = |p_f| Summary::of(Strategy::Track, 5, p_f, &mean).unwrap();
+    let all = summary(None);
+    assert_eq!(
+        (all.p0, all.p_max, all.rounds, all.clicks_total),
+        (0.1, 0.6, 4, 2)
+    );
+    assert_eq!(all.clicks_to_p_f, None);
+    assert!((all.mean_itb.unwrap() - 0.5 / 2.0).abs() < 1e-12);
+    // P_f = 0.3 is first measured at round 2, after one click.
+    let reached = summary(Some(0.3));
+    assert_eq!(reached.clicks_to_p_f, Some(1));
+    assert!((reached.mean_itb.unwrap() - 0.2).abs() < 1e-12);
+    assert_eq!(summary(Some(0.05)).clicks_to_p_f, Some(0), "P_0 reaches it");
+    let never = summary(Some(0.7));
+    assert_eq!((never.clicks_to_p_f, never.mean_itb), (None, None));
+    let json = serde_json::to_value(&reached).unwrap();
+    let keys: Vec<&str> = json.as_object().unwrap().keys().map(String::as_str).collect();
+    let mut expected = [
+        "strategy",
+        "runs",
+        "p0",
+        "p_max",
+        "p_f",
+        "rounds",
+        "clicks_total",
+        "clicks_to_p_f",
+        "mean_itb",
+    ];
+    expected.sort();
+    assert_eq!(keys, expected, "the contract's keys");
+    assert_eq!(json["strategy"], "track");
+}
+
+#[test]
+fn rounds_csv_has_the_contracts_columns() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rounds.csv");
+    let run = vec![row(0, 0, false, false, Some(0.25)), row(1, 1, true, true, None)];
+    write_csv(&path, &[run.clone(), run]).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert_eq!(ROUNDS_HEADER, "run,round,frame,u,trained,p");
+    assert_eq!(
+        text,
+        "run,round,frame,u,trained,p\n1,0,0,0,0,0.250000\n1,1,1,1,1,\n2,0,0,0,0,0.250000\n2,1,1,1,1,\n"
+    );
+}

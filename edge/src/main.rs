@@ -26,6 +26,8 @@ enum Command {
     Inspect(cmd::inspect::Args),
     /// Pretrain a network on rendered data (`pretrain detector`, `pretrain segmenter`).
     Pretrain(cmd::pretrain::Args),
+    /// The ToOT benchmark of one training strategy (`--json`).
+    Toot(cmd::toot::Args),
     /// Replay a sequence folder through the tracker with the scripted user.
     Track(cmd::track::Args),
     /// Render a built-in scenario (or all four) into sequence folders.
@@ -41,6 +43,7 @@ fn main() -> anyhow::Result<()> {
         Command::Detect(args) => cmd::detect::run(args),
         Command::Inspect(args) => cmd::inspect::run(args),
         Command::Pretrain(args) => cmd::pretrain::run(args),
+        Command::Toot(args) => cmd::toot::run(args),
         Command::Track(args) => cmd::track::run(args),
         Command::Scenario(args) => cmd::scenario::run(args),
         Command::Segment(args) => cmd::segment::run(args),

@@ -7,10 +7,7 @@ use clickbait_edge::metrics::detections::{write_detections, Detection};
 use clickbait_edge::sequence::Sequence;
 use clickbait_edge::train::checkpoint;
 use indicatif::{ProgressBar, ProgressStyle};
-use std::path::{Path, PathBuf};
-
-/// The light detector's weights shipped with the repository.
-pub const DEFAULT_WEIGHTS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/ssd-light.safetensors");
+use std::path::PathBuf;
 
 /// Arguments of `detect`.
 #[derive(clap::Args)]
@@ -36,8 +33,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let seq = Sequence::open(&args.seq)
         .with_context(|| format!("reading sequence folder {}", args.seq.display()))?;
     let device = detect::device(&args.device)?;
-    let weights = args.weights.unwrap_or_else(|| PathBuf::from(DEFAULT_WEIGHTS));
-    let detector = load(&weights, &device)?;
+    let weights = super::detector_weights(args.weights)?;
+    let detector = checkpoint::load_detector(&weights, &device)
+        .with_context(|| format!("loading weights {}", weights.display()))?;
     let bar = ProgressBar::new(seq.len() as u64).with_style(ProgressStyle::with_template(
         "detect {bar:40} {pos}/{len} frames, {per_sec}, eta {eta}",
     )?);
@@ -63,17 +61,4 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.out.display()
     );
     Ok(())
-}
-
-/// Loads a checkpoint for inference, saying where weights come from when the
-/// default file is missing.
-fn load(weights: &Path, device: &candle_core::Device) -> anyhow::Result<detect::Detector> {
-    if !weights.exists() && weights == Path::new(DEFAULT_WEIGHTS) {
-        anyhow::bail!(
-            "no shipped weights at {} (made by `clickbait-edge pretrain detector`); pass --weights FILE",
-            weights.display()
-        );
-    }
-    checkpoint::load_detector(weights, device)
-        .with_context(|| format!("loading weights {}", weights.display()))
 }

@@ -8,10 +8,28 @@ pub mod pretrain;
 pub mod pretrain_segmenter;
 pub mod scenario;
 pub mod segment;
+pub mod toot;
 pub mod track;
 
 /// Prints `value` as the single JSON object a `--json` command writes to stdout.
 pub fn print_json(value: &serde_json::Value) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string(value)?);
     Ok(())
+}
+
+/// The light detector's weights shipped with the repository.
+pub const DEFAULT_DETECTOR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/ssd-light.safetensors");
+
+/// The detector checkpoint to use: `weights`, or the shipped one, which must
+/// exist (it is made by pretraining, and the error says so).
+pub fn detector_weights(weights: Option<std::path::PathBuf>) -> anyhow::Result<std::path::PathBuf> {
+    let path = weights.unwrap_or_else(|| DEFAULT_DETECTOR.into());
+    if !path.exists() && path == std::path::Path::new(DEFAULT_DETECTOR) {
+        anyhow::bail!(
+            "no shipped detector weights at {} (made by `clickbait-edge pretrain detector --out {}`); pass --weights FILE",
+            path.display(),
+            path.display()
+        );
+    }
+    Ok(path)
 }

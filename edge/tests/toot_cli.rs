@@ -1,0 +1,134 @@
+//! `clickbait-edge toot` end to end with the tiny detector: a sequence
+//! folder split in time, the contract's JSON keys, `rounds.csv` and the
+//! final model.
+
+use clickbait_edge::detect::SsdConfig;
+use clickbait_edge::geometry::BBox;
+use clickbait_edge::sequence::SequenceWriter;
+use clickbait_edge::train::{checkpoint, AdamParams, Trainer};
+use image::{Rgb, RgbImage};
+use std::path::Path;
+use std::process::Command;
+
+const FRAMES: usize = 10;
+
+/// A bright square drifting over a gradient, present on every frame.
+fn write_sequence(dir: &Path) {
+    let writer = SequenceWriter::create(dir, FRAMES).unwrap();
+    let mut truth = Vec::new();
+    for i in 0..FRAMES {
+        let square = BBox::new(20.0 + 3.0 * i as f64, 30.0, 24.0, 20.0);
+        let frame = RgbImage::from_fn(96, 96, |x, y| {
+            let (x, y) = (x as f64, y as f64);
+            let inside = x >= square.x && x < square.right() && y >= square.y && y < square.bottom();
+            if inside {
+                Rgb([250, 240, 30])
+            } else {
+                Rgb([(x * 2.0) as u8, (y * 2.0) as u8, 60])
+            }
+        });
+        writer.write_frame(i, &frame).unwrap();
+        truth.push(Some(square));
+    }
+    writer.finish(&truth, None).unwrap();
+}
+
+#[test]
+fn toot_prints_the_contracts_summary_and_writes_rounds_and_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("seq");
+    write_sequence(&seq);
+    let weights = dir.path().join("tiny.safetensors");
+    let trainer = Trainer::new(
+        SsdConfig::Tiny,
+        &candle_core::Device::Cpu,
+        AdamParams::default(),
+        0,
+    )
+    .unwrap();
+    checkpoint::save(&trainer, &weights, "untrained, for the test", false).unwrap();
+    let out = dir.path().join("out");
+
+    let run = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
+        .args([
+            "toot",
+            "--strategy",
+            "bbox",
+            "--split",
+            "0.6",
+            "--runs",
+            "2",
+            "--quick",
+            "--json",
+        ])
+        .arg("--seq")
+        .arg(&seq)
+        .arg("--weights")
+        .arg(&weights)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    let mut keys: Vec<&str> = json.as_object().unwrap().keys().map(String::as_str).collect();
+    keys.sort();
+    assert_eq!(
+        keys,
+        [
+            "clicks_to_p_f",
+            "clicks_total",
+            "mean_itb",
+            "p0",
+            "p_f",
+            "p_max",
+            "rounds",
+            "runs",
+            "strategy"
+        ]
+    );
+    // The first 6 frames train, each with the target: 6 rounds, 6 clicks.
+    assert_eq!(json["strategy"], "bbox");
+    assert_eq!(
+        (json["runs"].as_u64(), json["rounds"].as_u64()),
+        (Some(2), Some(6))
+    );
+    assert_eq!(json["clicks_total"].as_u64(), Some(6));
+    assert!(json["p_f"].is_null() && json["clicks_to_p_f"].is_null());
+
+    let csv = std::fs::read_to_string(out.join("rounds.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], "run,round,frame,u,trained,p");
+    assert_eq!(lines.len(), 1 + 2 * (6 + 1));
+    assert!(lines[1].starts_with("1,0,0,0,0,") && lines[1].len() > "1,0,0,0,0,".len());
+    assert_eq!(
+        lines[2], "1,1,1,1,1,",
+        "no evaluation after round 1 on a grid of 4"
+    );
+    assert!(
+        lines[7].starts_with("1,6,6,1,1,") && !lines[7].ends_with(','),
+        "P_n"
+    );
+    assert!(lines[8].starts_with("2,0,0,"));
+    let model = checkpoint::load_trainer(
+        &out.join("model.safetensors"),
+        &candle_core::Device::Cpu,
+        AdamParams::default(),
+        0,
+    )
+    .unwrap();
+    assert_eq!((model.config(), model.rounds()), (SsdConfig::Tiny, 6));
+
+    let missing = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
+        .args(["toot", "--strategy", "bbox", "--split", "0.6", "--quick"])
+        .arg("--seq")
+        .arg(&seq)
+        .arg("--weights")
+        .arg(dir.path().join("none.safetensors"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("none.safetensors"));
+}

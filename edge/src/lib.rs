@@ -9,10 +9,13 @@
 //! - [`track`]: the `Tracker` interface and Median Flow;
 //! - [`detect`]: the SSD detector; [`train`]: its training and checkpoints;
 //! - [`segment`]: the click segmenter;
+//! - [`engine`]: the ToOT state machine (click -> box -> tracker -> rounds);
+//! - [`toot`]: the ToOT benchmark (strategies, scripted user, runs, figures);
 //! - [`file_error`]: the error type of weights, checkpoints and datasets;
 //! - [`kernels`]: fast CPU ops (convolution, pooling, Adam) for candle.
 
 pub mod detect;
+pub mod engine;
 pub mod file_error;
 pub mod geometry;
 pub mod kernels;
@@ -20,5 +23,6 @@ pub mod metrics;
 pub mod scenario;
 pub mod segment;
 pub mod sequence;
+pub mod toot;
 pub mod track;
 pub mod train;

@@ -5,7 +5,8 @@
 //! function stays differentiable and works on any device.
 
 use crate::kernels::{self, max_pool::PoolGeometry};
-use candle_core::{Result, Tensor};
+use candle_core::{ModuleT, Result, Tensor};
+use candle_nn::BatchNorm;
 
 /// Convolution geometry (square kernels, the same on both axes).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -52,6 +53,21 @@ pub fn depthwise_conv2d(
         x.conv2d(weight, g.padding, g.stride, g.dilation, x.dim(1)?)?
     };
     add_bias(y, bias)
+}
+
+/// `bn` applied to `x` (N, C, H, W) with batch statistics (updating the
+/// running ones) when `train`, with the running ones otherwise, then ReLU
+/// when `relu`.
+pub fn batch_norm(x: &Tensor, bn: &BatchNorm, train: bool, relu: bool) -> Result<Tensor> {
+    if kernels::serve(x.device()) && bn.weight_and_bias().is_some() {
+        return kernels::batch_norm::batch_norm(x, bn, train, relu);
+    }
+    let y = bn.forward_t(x, train)?;
+    if relu {
+        y.relu()
+    } else {
+        Ok(y)
+    }
 }
 
 /// `y` (N, O, H, W) plus a per-channel `bias` (O), if any.

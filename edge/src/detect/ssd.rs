@@ -12,7 +12,7 @@
 
 use super::ops::{self, ConvGeometry};
 use super::priors::PriorConfig;
-use candle_core::{Module, ModuleT, Result, Tensor};
+use candle_core::{Module, Result, Tensor};
 use candle_nn::{BatchNorm, VarBuilder};
 
 /// Classes the heads score: background and one class-agnostic object.
@@ -341,10 +341,10 @@ impl Ssd {
             match block {
                 Block::Conv { conv, bn } => {
                     x = conv.forward(&x)?;
-                    if let Some(bn) = bn {
-                        x = bn.forward_t(&x, train)?;
-                    }
-                    x = x.relu()?;
+                    x = match bn {
+                        Some(bn) => ops::batch_norm(&x, bn, train, true)?,
+                        None => x.relu()?,
+                    };
                 }
                 Block::Pool {
                     kernel,

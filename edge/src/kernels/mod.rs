@@ -14,9 +14,12 @@
 //!   output rows) and its input and weight gradients;
 //! - [`depthwise`]: one filter per channel (groups == channels);
 //! - [`max_pool`]: max-pool with any window, stride, padding and ceil mode;
+//! - [`batch_norm`]: BatchNorm (batch or running statistics) fused with
+//!   ReLU;
 //! - [`adam`]: Adam's moment and parameter updates in place.
 
 pub mod adam;
+pub mod batch_norm;
 pub mod conv2d;
 pub mod depthwise;
 mod matmul;
@@ -209,7 +212,7 @@ mod tests {
     use super::testing::uniform;
     use crate::detect::ops::{self, ConvGeometry};
     use crate::train::{Adam, AdamParams};
-    use candle_core::{DType, Device, ModuleT, Result, Tensor};
+    use candle_core::{DType, Device, Result, Tensor};
     use candle_nn::{VarBuilder, VarMap};
 
     /// The losses of eight Adam steps of a small network that uses every
@@ -257,7 +260,7 @@ mod tests {
         (0..8)
             .map(|_| {
                 let y = ops::conv2d(&x, &w1, None, g(3, 2, 1))?;
-                let y = bn.forward_t(&y, true)?.relu()?;
+                let y = ops::batch_norm(&y, &bn, true, true)?;
                 let y = ops::depthwise_conv2d(&y, &w2, None, g(3, 1, 1))?;
                 let y = ops::max_pool2d(&y, 3, 1, 1, false)?;
                 let y = ops::conv2d(&y, &w3, Some(&bias), g(1, 1, 0))?;

@@ -11,7 +11,7 @@
 //! candle runs grouped ones a group at a time.
 
 use crate::detect::ops::{self, ConvGeometry};
-use candle_core::{Module, ModuleT, Result, Tensor};
+use candle_core::{Module, Result, Tensor};
 use candle_nn::{BatchNorm, VarBuilder};
 
 /// Side of the square network input.
@@ -66,7 +66,7 @@ impl ConvBn {
     /// (N, cin, H, W) -> (N, cout, H / stride, W / stride).
     fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
         let y = ops::conv2d(x, &self.weight, None, self.geometry)?;
-        self.bn.forward_t(&y, train)?.relu()
+        ops::batch_norm(&y, &self.bn, train, true)
     }
 }
 

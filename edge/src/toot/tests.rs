@@ -142,7 +142,10 @@ fn track_clicks_as_the_contracts_scripted_user_and_trains_on_held_frames() {
     // a round on each click and on each frame the tracker held. The replay
     // is causal, so its records of the train frames ignore the later ones.
     let mut tracker = MedianFlow::new(MedianFlowParams::default());
-    let expected = replay(&seq, &mut tracker, |_, truth| square(truth.center())).unwrap();
+    let expected = replay(&seq, &mut tracker, |_, truth| {
+        Ok::<_, std::convert::Infallible>(square(truth.center()))
+    })
+    .unwrap();
     let records = &expected.records[..TRAIN];
     let clicked: Vec<usize> = records
         .iter()

@@ -17,51 +17,22 @@ and numpy there, then re-runs itself inside it.
 
 import argparse
 import json
-import math
-import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-VENV = ROOT / "bench" / ".venv"
+from benchlib import ROOT, ensure_venv, iou, read_groundtruth
+
 PACKAGES = ["opencv-contrib-python-headless", "numpy"]
 FRAME_SUFFIXES = {".jpg", ".jpeg", ".png"}
 LOST_BELOW_IOU = 0.5
 
 
-def ensure_venv():
-    """Re-executes this script inside bench/.venv, creating it if needed."""
-    python = VENV / "bin" / "python"
-    if Path(sys.prefix).resolve() == VENV.resolve():
-        return
-    if not python.exists():
-        subprocess.run([sys.executable, "-m", "venv", str(VENV)], check=True)
-        subprocess.run([str(python), "-m", "pip", "install", "-q", *PACKAGES], check=True)
-    os.execv(str(python), [str(python), __file__, *sys.argv[1:]])
 
 
-def read_groundtruth(seq):
-    """One box (x, y, w, h) or None per line; NaN or all-zero lines are None."""
-    path = next((seq / n for n in ("groundtruth.txt", "groundtruth_rect.txt") if (seq / n).is_file()), None)
-    if path is None:
-        sys.exit(f"{seq}: no groundtruth.txt or groundtruth_rect.txt")
-    boxes = []
-    for line in path.read_text().rstrip().splitlines():
-        values = [float(v) for v in line.replace(",", " ").split()]
-        absent = any(math.isnan(v) for v in values) or all(v == 0 for v in values)
-        boxes.append(None if absent else tuple(values))
-    return boxes
 
 
-def iou(a, b):
-    """IoU in continuous coordinates (no +1), as the contract."""
-    ix = max(0.0, min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    union = a[2] * a[3] + b[2] * b[3] - inter
-    return inter / union if union > 0 else 0.0
 
 
 def replay_opencv(seq):
@@ -120,7 +91,7 @@ def cell(value, digits):
 
 
 def main():
-    ensure_venv()
+    ensure_venv(PACKAGES, ["cv2", "numpy"])
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("seqs", nargs="+", type=Path, help="sequence folders")
     parser.add_argument("--bin", type=Path, default=ROOT / "target" / "release" / "clickbait-edge",

@@ -22,27 +22,12 @@ inside it.
 
 import argparse
 import json
-import os
-import subprocess
-import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-VENV = ROOT / "bench" / ".venv"
+from benchlib import ensure_venv
 
 
-def ensure_venv():
-    """Re-executes this script inside bench/.venv, creating it if needed."""
-    python = VENV / "bin" / "python"
-    if Path(sys.prefix).resolve() == VENV.resolve():
-        return
-    if not python.exists():
-        subprocess.run([sys.executable, "-m", "venv", str(VENV)], check=True)
-    probe = subprocess.run([str(python), "-c", "import torch"], capture_output=True)
-    if probe.returncode != 0:
-        subprocess.run([str(python), "-m", "pip", "install", "-q", "torch"], check=True)
-    os.execv(str(python), [str(python), *sys.argv])
+
 
 
 # The backbone of SsdConfig::Light: ("conv", out, kernel, stride, padding) with
@@ -146,7 +131,7 @@ def main():
     ap.add_argument("--iters", type=int, default=10)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    ensure_venv()
+    ensure_venv(["torch"], ["torch"])
     import torch
 
     torch.set_num_threads(args.threads)

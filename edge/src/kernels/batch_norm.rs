@@ -23,9 +23,13 @@ pub fn batch_norm(x: &Tensor, bn: &BatchNorm, train: bool, relu: bool) -> Result
     };
     let x = x.contiguous()?;
     let (mean, var) = if train {
-        let stats = x.apply_op1_no_bwd(&ChannelStats)?.to_vec2::<f32>()?;
-        update_running_stats(bn, &stats[0], &stats[1], x.elem_count() / stats[0].len())?;
-        (stats[0].clone(), stats[1].clone())
+        let [mean, var]: [Vec<f32>; 2] = x
+            .apply_op1_no_bwd(&ChannelStats)?
+            .to_vec2::<f32>()?
+            .try_into()
+            .expect("ChannelStats makes 2 rows");
+        update_running_stats(bn, &mean, &var, x.elem_count() / mean.len())?;
+        (mean, var)
     } else {
         (
             bn.running_mean().to_vec1::<f32>()?,
@@ -169,15 +173,16 @@ impl CustomOp3 for Normalisation {
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let dy = dy.contiguous()?;
         let sums = x.apply_op3_no_bwd(y, &dy, &GradSums(self))?;
-        let sums_v = sums.to_vec2::<f32>()?;
+        let [sum_dz, sum_dz_xhat]: [Vec<f32>; 2] =
+            sums.to_vec2::<f32>()?.try_into().expect("GradSums makes 2 rows");
         let dx = x
             .track_op()
             .then(|| {
                 let grad = InputGrad {
                     norm: self,
                     gamma: gamma.to_vec1::<f32>()?,
-                    sum_dz: &sums_v[0],
-                    sum_dz_xhat: &sums_v[1],
+                    sum_dz: &sum_dz,
+                    sum_dz_xhat: &sum_dz_xhat,
                 };
                 x.apply_op3_no_bwd(y, &dy, &grad)
             })

@@ -28,6 +28,8 @@ enum Command {
     Pretrain(cmd::pretrain::Args),
     /// The ToOT benchmark of one training strategy (`--json`).
     Toot(cmd::toot::Args),
+    /// Every strategy on each scenario: the paper's Table I (`--json`).
+    TootCompare(cmd::toot_compare::Args),
     /// Replay a sequence folder through the tracker with the scripted user.
     Track(cmd::track::Args),
     /// Render a built-in scenario (or all four) into sequence folders.
@@ -44,6 +46,7 @@ fn main() -> anyhow::Result<()> {
         Command::Inspect(args) => cmd::inspect::run(args),
         Command::Pretrain(args) => cmd::pretrain::run(args),
         Command::Toot(args) => cmd::toot::run(args),
+        Command::TootCompare(args) => cmd::toot_compare::run(args),
         Command::Track(args) => cmd::track::run(args),
         Command::Scenario(args) => cmd::scenario::run(args),
         Command::Segment(args) => cmd::segment::run(args),

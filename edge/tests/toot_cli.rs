@@ -132,3 +132,67 @@ fn toot_prints_the_contracts_summary_and_writes_rounds_and_model() {
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("none.safetensors"));
 }
+
+#[test]
+fn toot_compare_sets_p_f_to_the_lowest_p_max_and_writes_the_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("seq");
+    write_sequence(&seq);
+    let weights = dir.path().join("tiny.safetensors");
+    let trainer = Trainer::new(
+        SsdConfig::Tiny,
+        &candle_core::Device::Cpu,
+        AdamParams::default(),
+        0,
+    )
+    .unwrap();
+    checkpoint::save(&trainer, &weights, "untrained, for the test", false).unwrap();
+    let out = dir.path().join("out");
+
+    let run = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
+        .args([
+            "toot-compare",
+            "--split",
+            "0.6",
+            "--runs",
+            "1",
+            "--quick",
+            "--json",
+        ])
+        .arg("--seq")
+        .arg(&seq)
+        .arg("--weights")
+        .arg(&weights)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    assert_eq!(json["eval_every"].as_u64(), Some(4));
+    let scenario = &json["scenarios"][0];
+    assert_eq!(scenario["scenario"], "seq");
+    let strategies = scenario["strategies"].as_array().unwrap();
+    let names: Vec<&str> = strategies
+        .iter()
+        .map(|s| s["strategy"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["bbox", "click", "track"]);
+    let p_f = scenario["p_f"].as_f64().unwrap();
+    let lowest = strategies
+        .iter()
+        .map(|s| s["p_max"].as_f64().unwrap())
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(p_f, lowest);
+    for s in strategies {
+        assert_eq!(s["p_f"].as_f64(), Some(p_f));
+        assert!(s["clicks_to_p_f"].is_u64(), "every strategy reaches P_f: {s}");
+        let dir = out.join("seq").join(s["strategy"].as_str().unwrap());
+        assert!(dir.join("rounds.csv").is_file() && dir.join("model.safetensors").is_file());
+    }
+    let table = std::fs::read_to_string(out.join("table.md")).unwrap();
+    assert_eq!(table.lines().count(), 2 + 3);
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("table.json")).unwrap()).unwrap();
+    assert_eq!(saved, json);
+}

@@ -9,6 +9,7 @@ pub mod pretrain_segmenter;
 pub mod scenario;
 pub mod segment;
 pub mod toot;
+pub mod toot_compare;
 pub mod track;
 
 /// Prints `value` as the single JSON object a `--json` command writes to stdout.

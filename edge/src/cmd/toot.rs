@@ -2,17 +2,17 @@
 //! [--runs N] [--seed N] [--eval-every K] [--p-f P] --out OUT [--json]` (or
 //! `--seq DIR --split F`): the ToOT benchmark of one strategy, writing
 //! `OUT/rounds.csv` and `OUT/model.safetensors` (run 1's final weights).
+//! The pieces `toot-compare` shares live here too.
 
 use anyhow::{bail, Context};
 use clickbait_edge::detect;
 use clickbait_edge::segment::{self, Segmenter};
 use clickbait_edge::sequence::Sequence;
-use clickbait_edge::toot::{rounds, Benchmark, StartingWeights, Strategy, TestSet, TrainPhase};
+use clickbait_edge::toot::{rounds, Benchmark, Outcome, StartingWeights, Strategy, TestSet, TrainPhase};
 use clickbait_edge::train::{checkpoint, AdamParams};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use std::ops::Range;
-use std::path::PathBuf;
-use std::time::Instant;
+use std::path::{Path, PathBuf};
 
 /// `--quick`: train frames used (the first ones).
 const QUICK_TRAIN_FRAMES: usize = 24;
@@ -47,6 +47,28 @@ impl From<StrategyArg> for Strategy {
 /// Arguments of `toot`.
 #[derive(clap::Args)]
 pub struct Args {
+    #[command(flatten)]
+    phases: PhaseArgs,
+    /// The training strategy.
+    #[arg(long, value_enum)]
+    strategy: StrategyArg,
+    /// The final performance P_f to count clicks to.
+    #[arg(long)]
+    p_f: Option<f64>,
+    #[command(flatten)]
+    run: RunArgs,
+    /// Output folder (rounds.csv, model.safetensors).
+    #[arg(long)]
+    out: PathBuf,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Where the train and test phases come from: two folders, or one split in
+/// time.
+#[derive(clap::Args)]
+pub struct PhaseArgs {
     /// The train phase's sequence folder.
     #[arg(long, requires = "test", conflicts_with = "seq")]
     train: Option<PathBuf>,
@@ -54,15 +76,40 @@ pub struct Args {
     #[arg(long, requires = "train")]
     test: Option<PathBuf>,
     /// One sequence folder split in time by `--split`.
-    #[arg(long, requires = "split", required_unless_present = "train")]
+    #[arg(long, requires = "split")]
     seq: Option<PathBuf>,
     /// With `--seq`: the share of its frames (first ones) that train; the
     /// rest test.
     #[arg(long, requires = "seq")]
     split: Option<f64>,
-    /// The training strategy.
-    #[arg(long, value_enum)]
-    strategy: StrategyArg,
+}
+
+impl PhaseArgs {
+    /// True when no phase was given.
+    pub fn is_empty(&self) -> bool {
+        self.train.is_none() && self.seq.is_none()
+    }
+
+    /// A name for the phases: the train (or split) folder's.
+    pub fn name(&self) -> String {
+        let dir = self.train.as_ref().or(self.seq.as_ref());
+        dir.and_then(|d| d.file_name())
+            .map_or("sequence".into(), |n| n.to_string_lossy().into_owned())
+    }
+
+    /// Opens the folders.
+    pub fn open(&self) -> anyhow::Result<Phases> {
+        match (&self.train, &self.test, &self.seq, self.split) {
+            (Some(train), Some(test), _, _) => Phases::two(train, test),
+            (_, _, Some(seq), Some(share)) => Phases::split(seq, share),
+            _ => bail!("give --train DIR --test DIR, or --seq DIR --split F"),
+        }
+    }
+}
+
+/// The options of the runs, shared by `toot` and `toot-compare`.
+#[derive(clap::Args)]
+pub struct RunArgs {
     /// Runs averaged, seeds `seed`, `seed + 1`, ...
     #[arg(long, default_value_t = 5)]
     runs: usize,
@@ -73,12 +120,6 @@ pub struct Args {
     /// the end); default 25, or 4 with `--quick`.
     #[arg(long)]
     eval_every: Option<usize>,
-    /// The final performance P_f to count clicks to.
-    #[arg(long)]
-    p_f: Option<f64>,
-    /// Output folder (rounds.csv, model.safetensors).
-    #[arg(long)]
-    out: PathBuf,
     /// Detector checkpoint every run starts from; the shipped light weights
     /// by default.
     #[arg(long)]
@@ -92,9 +133,122 @@ pub struct Args {
     /// A smoke run: the first 24 train frames, 8 test frames, AP every 4 rounds.
     #[arg(long)]
     quick: bool,
-    /// Print one JSON object instead of text.
-    #[arg(long)]
-    json: bool,
+}
+
+/// The networks a benchmark uses.
+pub struct Models {
+    start: StartingWeights,
+    segmenter: Segmenter,
+    weights: PathBuf,
+}
+
+impl RunArgs {
+    /// Runs averaged.
+    pub fn runs(&self) -> usize {
+        self.runs
+    }
+
+    /// Loads the detector every run starts from and the segmenter.
+    pub fn models(&self) -> anyhow::Result<Models> {
+        let device = detect::device(&self.device)?;
+        let weights = super::detector_weights(self.weights.clone())?;
+        let adam = AdamParams::default();
+        let pretrained = checkpoint::load_trainer(&weights, &device, adam, self.seed)
+            .with_context(|| format!("loading weights {}", weights.display()))?;
+        let segmenter_path = self
+            .segmenter
+            .clone()
+            .unwrap_or_else(|| segment::DEFAULT_WEIGHTS.into());
+        let segmenter = Segmenter::load(&segmenter_path, &device)
+            .with_context(|| format!("loading segmenter weights {}", segmenter_path.display()))?;
+        Ok(Models {
+            start: StartingWeights::of(&pretrained, adam)?,
+            segmenter,
+            weights,
+        })
+    }
+
+    /// The test phase at the detector's input size and the train phase,
+    /// cut down by `--quick`.
+    pub fn prepare<'a>(
+        &self,
+        phases: &'a Phases,
+        models: &Models,
+    ) -> anyhow::Result<(TrainPhase<'a>, TestSet)> {
+        let (mut train, mut test) = (phases.train_frames.clone(), phases.test_frames.clone().collect());
+        if self.quick {
+            train.end = train.end.min(train.start + QUICK_TRAIN_FRAMES);
+            test = evenly_spaced(phases.test_frames.clone(), QUICK_TEST_FRAMES);
+        }
+        let seq = phases.test_seq();
+        let test = TestSet::load(seq, test, models.start.config().input_size())
+            .with_context(|| format!("reading the test phase {}", seq.dir().display()))?;
+        let train = TrainPhase {
+            seq: &phases.train,
+            frames: train,
+        };
+        Ok((train, test))
+    }
+
+    /// The evaluation grid.
+    pub fn eval_every(&self) -> usize {
+        let default = if self.quick { QUICK_EVAL_EVERY } else { EVAL_EVERY };
+        self.eval_every.unwrap_or(default)
+    }
+
+    /// Runs `strategy` on the prepared phases, one tick of `bar` per row.
+    pub fn benchmark(
+        &self,
+        models: &Models,
+        (train, test): &(TrainPhase, TestSet),
+        strategy: Strategy,
+        p_f: Option<f64>,
+        bar: &ProgressBar,
+    ) -> anyhow::Result<Outcome> {
+        let bench = Benchmark {
+            strategy,
+            runs: self.runs,
+            seed: self.seed,
+            eval_every: self.eval_every(),
+            p_f,
+        };
+        let report = |run, row: &clickbait_edge::toot::Row| {
+            if let Some(p) = row.p {
+                bar.set_message(format!(
+                    "{} run {run}/{}: AP {p:.3} after {} rounds",
+                    strategy.name(),
+                    self.runs,
+                    row.round
+                ));
+            }
+            bar.inc(1);
+        };
+        bench
+            .run(&models.start, &models.segmenter, train, test, report)
+            .with_context(|| format!("running the {} benchmark", strategy.name()))
+    }
+
+    /// Writes `out/rounds.csv` and `out/model.safetensors` of `outcome`.
+    pub fn write(&self, out: &Path, models: &Models, outcome: &Outcome) -> anyhow::Result<()> {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        rounds::write_csv(&out.join("rounds.csv"), &outcome.runs)?;
+        let model = out.join("model.safetensors");
+        let source = format!(
+            "clickbait-edge toot --strategy {} (run 1, seed {}) from {}",
+            outcome.summary.strategy.name(),
+            self.seed,
+            models.weights.display()
+        );
+        checkpoint::save(&outcome.first_model, &model, &source, false)
+            .with_context(|| format!("saving {}", model.display()))?;
+        Ok(())
+    }
+}
+
+/// A progress bar over `rows` timeline rows.
+pub fn progress_bar(rows: usize) -> anyhow::Result<ProgressBar> {
+    let style = indicatif::ProgressStyle::with_template("toot {bar:40} {pos}/{len} frames {msg}, eta {eta}")?;
+    Ok(ProgressBar::new(rows as u64).with_style(style))
 }
 
 /// `count` indices evenly spaced over `range` (all of it when shorter).
@@ -106,12 +260,12 @@ fn evenly_spaced(range: Range<usize>, count: usize) -> Vec<usize> {
     (0..count).map(|k| range.start + k * len / count).collect()
 }
 
-fn open(dir: &PathBuf) -> anyhow::Result<Sequence> {
+fn open(dir: &Path) -> anyhow::Result<Sequence> {
     Sequence::open(dir).with_context(|| format!("reading sequence folder {}", dir.display()))
 }
 
 /// The train and test phases: two folders, or one split in time.
-struct Phases {
+pub struct Phases {
     train: Sequence,
     /// The test folder; `None` when the test frames follow the train
     /// frames in `train`.
@@ -121,30 +275,30 @@ struct Phases {
 }
 
 impl Phases {
-    fn open(args: &Args) -> anyhow::Result<Self> {
-        if let (Some(dir), Some(share)) = (&args.seq, args.split) {
-            let seq = open(dir)?;
-            let cut = (share * seq.len() as f64).round() as usize;
-            if !(share > 0.0 && share < 1.0) || cut == 0 || cut == seq.len() {
-                bail!("--split {share}: need a share in (0, 1) that leaves frames on both sides");
-            }
-            let len = seq.len();
-            return Ok(Self {
-                train: seq,
-                test: None,
-                train_frames: 0..cut,
-                test_frames: cut..len,
-            });
-        }
-        let (Some(train), Some(test)) = (&args.train, &args.test) else {
-            bail!("give --train DIR --test DIR, or --seq DIR --split F");
-        };
+    /// The train phase in `train`, the test phase in `test`.
+    pub fn two(train: &Path, test: &Path) -> anyhow::Result<Self> {
         let (train, test) = (open(train)?, open(test)?);
         Ok(Self {
             train_frames: 0..train.len(),
             test_frames: 0..test.len(),
             train,
             test: Some(test),
+        })
+    }
+
+    /// The first `share` of `seq`'s frames train, the rest test.
+    fn split(seq: &Path, share: f64) -> anyhow::Result<Self> {
+        let seq = open(seq)?;
+        let len = seq.len();
+        let cut = (share * len as f64).round() as usize;
+        if !(share > 0.0 && share < 1.0) || cut == 0 || cut == len {
+            bail!("--split {share}: need a share in (0, 1) that leaves frames on both sides");
+        }
+        Ok(Self {
+            train: seq,
+            test: None,
+            train_frames: 0..cut,
+            test_frames: cut..len,
         })
     }
 
@@ -156,85 +310,24 @@ impl Phases {
 /// Runs the benchmark, writes its files and prints the summary.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let strategy = Strategy::from(args.strategy);
-    let phases = Phases::open(&args)?;
-    let device = detect::device(&args.device)?;
-    let weights = super::detector_weights(args.weights)?;
-    let adam = AdamParams::default();
-    let pretrained = checkpoint::load_trainer(&weights, &device, adam, args.seed)
-        .with_context(|| format!("loading weights {}", weights.display()))?;
-    let start = StartingWeights::of(&pretrained, adam)?;
-    let segmenter_path = args.segmenter.unwrap_or_else(|| segment::DEFAULT_WEIGHTS.into());
-    let segmenter = Segmenter::load(&segmenter_path, &device)
-        .with_context(|| format!("loading segmenter weights {}", segmenter_path.display()))?;
-
-    let test_seq = phases.test_seq();
-    let (train_frames, test_frames) = (phases.train_frames.clone(), phases.test_frames.clone());
-    let (train_frames, test_indices, eval_every) = if args.quick {
-        let train = train_frames.start..train_frames.end.min(train_frames.start + QUICK_TRAIN_FRAMES);
-        let eval = args.eval_every.unwrap_or(QUICK_EVAL_EVERY);
-        (train, evenly_spaced(test_frames, QUICK_TEST_FRAMES), eval)
-    } else {
-        (
-            train_frames,
-            test_frames.collect(),
-            args.eval_every.unwrap_or(EVAL_EVERY),
-        )
-    };
-    let test = TestSet::load(test_seq, test_indices, start.config().input_size())
-        .with_context(|| format!("reading the test phase {}", test_seq.dir().display()))?;
-    let train = TrainPhase {
-        seq: &phases.train,
-        frames: train_frames,
-    };
-    let bench = Benchmark {
-        strategy,
-        runs: args.runs,
-        seed: args.seed,
-        eval_every,
-        p_f: args.p_f,
-    };
-
-    let rows = args.runs * (train.frames.len() + 1);
-    let bar = ProgressBar::new(rows as u64).with_style(ProgressStyle::with_template(
-        "toot {prefix} {bar:40} {pos}/{len} frames {msg}, eta {eta}",
-    )?);
-    bar.set_prefix(strategy.name());
-    let began = Instant::now();
-    let outcome = bench
-        .run(&start, &segmenter, &train, &test, |run, row| {
-            if let Some(p) = row.p {
-                bar.set_message(format!(
-                    "run {run}/{}: AP {p:.3} after {} rounds",
-                    args.runs, row.round
-                ));
-            }
-            bar.inc(1);
-        })
-        .with_context(|| format!("running the {} benchmark", strategy.name()))?;
+    let phases = args.phases.open()?;
+    let models = args.run.models()?;
+    let prepared = args.run.prepare(&phases, &models)?;
+    let bar = progress_bar(args.run.runs() * (prepared.0.frames.len() + 1))?;
+    let began = std::time::Instant::now();
+    let outcome = args.run.benchmark(&models, &prepared, strategy, args.p_f, &bar)?;
     bar.finish_and_clear();
-
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    let csv = args.out.join("rounds.csv");
-    rounds::write_csv(&csv, &outcome.runs)?;
-    let model = args.out.join("model.safetensors");
-    let source = format!(
-        "clickbait-edge toot --strategy {} (run 1, seed {}) from {}",
-        strategy.name(),
-        args.seed,
-        weights.display()
-    );
-    checkpoint::save(&outcome.first_model, &model, &source, false)
-        .with_context(|| format!("saving {}", model.display()))?;
-    let s = &outcome.summary;
+    args.run.write(&args.out, &models, &outcome)?;
     eprintln!(
-        "{} runs of {} train frames, {} test frames, AP every {eval_every} rounds: {:.0} s -> {}, {}",
-        args.runs,
-        train.frames.len(),
-        test.len(),
+        "{} runs of {} train frames, {} test frames, AP every {} rounds: {:.0} s -> {}",
+        args.run.runs(),
+        prepared.0.frames.len(),
+        prepared.1.len(),
+        args.run.eval_every(),
         began.elapsed().as_secs_f64(),
-        csv.display(),
-        model.display()
+        args.out.display()
     );
+    let s = &outcome.summary;
     if args.json {
         super::print_json(&serde_json::to_value(s)?)
     } else {

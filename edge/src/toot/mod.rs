@@ -7,8 +7,10 @@
 //! - [`user`]: the scripted user, one rule for every strategy;
 //! - [`testset`]: the test phase in memory and batched AP;
 //! - [`rounds`]: a run's timeline, the mean over runs, `rounds.csv`;
-//! - [`run`]: the runs themselves and their summary.
+//! - [`run`]: the runs themselves and their summary;
+//! - [`compare`]: strategies side by side up to a common `P_f` (Table I).
 
+pub mod compare;
 pub mod rounds;
 pub mod run;
 pub mod testset;

@@ -1,0 +1,114 @@
+//! `clickbait-edge toot-compare --data DIR --out OUT [--json]` (or one pair
+//! of phases: `--train DIR --test DIR`, or `--seq DIR --split F`): every
+//! strategy on each scenario, `P_f` set to the lowest `P_max` among them
+//! as in the paper, and the paper's Table I (clicks to `P_f`, mean ITB) as
+//! `OUT/table.md` and `OUT/table.json`, with each strategy's `rounds.csv`
+//! and model under `OUT/<scenario>/<strategy>/`.
+
+use super::toot::{progress_bar, PhaseArgs, Phases, RunArgs};
+use anyhow::{bail, Context};
+use clickbait_edge::scenario::ScenarioName;
+use clickbait_edge::toot::compare::{compare, markdown};
+use clickbait_edge::toot::Strategy;
+use serde_json::json;
+use std::path::PathBuf;
+
+/// Arguments of `toot-compare`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// A folder holding both built-in scenarios as `clickbait-edge scenario
+    /// --all --out DIR` writes them (`car-chaser-train`, `car-chaser-test`, ...).
+    #[arg(long, conflicts_with_all = ["train", "seq"])]
+    data: Option<PathBuf>,
+    #[command(flatten)]
+    phases: PhaseArgs,
+    #[command(flatten)]
+    run: RunArgs,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Print one JSON object (the table) instead of the Markdown table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// The scenarios to compare on, by name.
+fn scenarios(args: &Args) -> anyhow::Result<Vec<(String, Phases)>> {
+    if let Some(data) = &args.data {
+        return ScenarioName::ALL
+            .iter()
+            .map(|name| {
+                let name = name.as_str();
+                let (train, test) = (
+                    data.join(format!("{name}-train")),
+                    data.join(format!("{name}-test")),
+                );
+                let phases = Phases::two(&train, &test).with_context(|| {
+                    format!(
+                        "{name} (render it with `clickbait-edge scenario --all --out {}`)",
+                        data.display()
+                    )
+                })?;
+                Ok((name.to_string(), phases))
+            })
+            .collect();
+    }
+    if args.phases.is_empty() {
+        bail!("give --data DIR (from `clickbait-edge scenario --all --out DIR`), --train DIR --test DIR, or --seq DIR --split F");
+    }
+    Ok(vec![(args.phases.name(), args.phases.open()?)])
+}
+
+/// Runs every strategy on every scenario and writes the table.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let scenarios = scenarios(&args)?;
+    let models = args.run.models()?;
+    let prepared = scenarios
+        .iter()
+        .map(|(_, phases)| args.run.prepare(phases, &models))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let rows: usize = prepared.iter().map(|(train, _)| train.frames.len() + 1).sum();
+    let bar = progress_bar(rows * args.run.runs() * Strategy::ALL.len())?;
+    let began = std::time::Instant::now();
+    let mut comparisons = Vec::new();
+    for ((name, _), phases) in scenarios.iter().zip(&prepared) {
+        let mut outcomes = Vec::new();
+        for strategy in Strategy::ALL {
+            let outcome = args.run.benchmark(&models, phases, strategy, None, &bar)?;
+            args.run
+                .write(&args.out.join(name).join(strategy.name()), &models, &outcome)?;
+            outcomes.push((strategy, outcome));
+        }
+        let results: Vec<_> = outcomes
+            .iter()
+            .map(|(strategy, outcome)| (*strategy, args.run.runs(), &outcome.mean))
+            .collect();
+        comparisons.push(compare(name, &results)?);
+    }
+    bar.finish_and_clear();
+
+    let table = markdown(&comparisons);
+    let json = json!({ "eval_every": args.run.eval_every(), "scenarios": comparisons });
+    for (file, text) in [
+        ("table.md", table.clone()),
+        ("table.json", serde_json::to_string_pretty(&json)? + "\n"),
+    ] {
+        let path = args.out.join(file);
+        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+    }
+    eprintln!(
+        "{} scenarios x {} strategies x {} runs, AP every {} rounds: {:.0} s -> {}",
+        comparisons.len(),
+        Strategy::ALL.len(),
+        args.run.runs(),
+        args.run.eval_every(),
+        began.elapsed().as_secs_f64(),
+        args.out.display()
+    );
+    if args.json {
+        super::print_json(&json)
+    } else {
+        print!("{table}");
+        Ok(())
+    }
+}

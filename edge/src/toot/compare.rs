@@ -1,0 +1,115 @@
+//! Strategies compared on a scenario as in the paper's Table I: `P_f` is
+//! the lowest `P_max` among the strategies, so every one reaches it, and
+//! each is summarised up to it (clicks to `P_f`, mean ITB).
+
+use super::run::Summary;
+use super::{Strategy, Timeline, TootError};
+use serde::Serialize;
+use std::fmt::Write as _;
+
+/// One scenario's comparison.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Comparison {
+    /// The scenario's name.
+    pub scenario: String,
+    /// The common final performance: the lowest `P_max`.
+    pub p_f: f64,
+    /// Each strategy summarised up to `p_f`, in the order given.
+    pub strategies: Vec<Summary>,
+}
+
+/// Compares the `(strategy, runs, mean timeline)` results of `scenario`.
+pub fn compare(scenario: &str, results: &[(Strategy, usize, &Timeline)]) -> Result<Comparison, TootError> {
+    if results.is_empty() {
+        return Err(TootError::Invalid(format!("{scenario}: no strategy to compare")));
+    }
+    let mut p_f = f64::INFINITY;
+    for &(strategy, runs, mean) in results {
+        p_f = p_f.min(Summary::of(strategy, runs, None, mean)?.p_max);
+    }
+    let strategies = results
+        .iter()
+        .map(|&(strategy, runs, mean)| Summary::of(strategy, runs, Some(p_f), mean))
+        .collect::<Result<_, _>>()?;
+    Ok(Comparison {
+        scenario: scenario.to_string(),
+        p_f,
+        strategies,
+    })
+}
+
+/// The comparisons as a Markdown table, one row per scenario and strategy.
+pub fn markdown(comparisons: &[Comparison]) -> String {
+    let mut text = String::from(
+        "| scenario | strategy | runs | P_0 | P_max | P_f | rounds | clicks | clicks to P_f | mean ITB to P_f |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let or_dash = |v: Option<String>| v.unwrap_or_else(|| "-".into());
+    for c in comparisons {
+        for s in &c.strategies {
+            writeln!(
+                text,
+                "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {} | {} | {} | {} |",
+                c.scenario,
+                s.strategy.name(),
+                s.runs,
+                s.p0,
+                s.p_max,
+                c.p_f,
+                s.rounds,
+                s.clicks_total,
+                or_dash(s.clicks_to_p_f.map(|n| n.to_string())),
+                or_dash(s.mean_itb.map(|m| format!("{m:.2e}"))),
+            )
+            .expect("writing to a String");
+        }
+    }
+    text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::toot::Row;
+
+    fn row(round: usize, frame: usize, u: bool, p: Option<f64>) -> Row {
+        Row {
+            round,
+            frame,
+            u,
+            trained: frame > 0,
+            p,
+        }
+    }
+
+    #[test]
+    fn p_f_is_the_lowest_p_max_and_every_strategy_reaches_it() {
+        // bbox: a click each round, up to 0.6; track: one click, up to 0.5.
+        let bbox = vec![
+            row(0, 0, false, Some(0.1)),
+            row(1, 1, true, Some(0.3)),
+            row(2, 2, true, Some(0.6)),
+        ];
+        let track = vec![
+            row(0, 0, false, Some(0.1)),
+            row(1, 1, true, Some(0.5)),
+            row(2, 2, false, Some(0.4)),
+        ];
+        let c = compare("toy", &[(Strategy::Bbox, 5, &bbox), (Strategy::Track, 5, &track)]).unwrap();
+        assert_eq!(c.p_f, 0.5);
+        let (b, t) = (&c.strategies[0], &c.strategies[1]);
+        assert_eq!((b.clicks_to_p_f, t.clicks_to_p_f), (Some(2), Some(1)));
+        assert!((b.mean_itb.unwrap() - 0.25).abs() < 1e-12);
+        assert!((t.mean_itb.unwrap() - 0.4).abs() < 1e-12);
+
+        let table = markdown(&[c]);
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(lines.len(), 4);
+        assert!(lines[0].starts_with("| scenario | strategy |"));
+        assert_eq!(
+            lines[3],
+            "| toy | track | 5 | 0.100 | 0.500 | 0.500 | 2 | 1 | 1 | 4.00e-1 |"
+        );
+        assert!(compare("none", &[]).is_err());
+    }
+}

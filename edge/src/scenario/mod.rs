@@ -177,23 +177,7 @@ pub struct Scenario {
 impl Scenario {
     /// Generates the world and plans the timeline.
     pub fn new(spec: ScenarioSpec) -> Result<Self, ScenarioError> {
-        if spec.frames == 0
-            || spec.width < 16
-            || spec.height < 16
-            || !(spec.detail > 0.0 && spec.detail <= 4.0)
-        {
-            return Err(ScenarioError::Invalid(format!(
-                "{} frames of {}x{} at detail {} (need frames > 0, sides >= 16, detail in (0, 4])",
-                spec.frames, spec.width, spec.height, spec.detail
-            )));
-        }
-        let recipe = Recipe::of(spec.name, spec.phase);
-        let mut style = recipe.world.clone();
-        style.texels_per_metre *= spec.detail;
-        let world_seed = noise::mix(&[spec.seed, spec.name as u64, spec.phase as u64, 0x3021d]);
-        let mut world = World::generate(style, world_seed);
-        let plan_seed = noise::mix(&[spec.seed, spec.phase as u64]);
-        let plan = Plan::build(spec.name, &recipe, plan_seed, spec.seed, spec.frames, &mut world);
+        let (recipe, mut world, plan) = plan_timeline(&spec)?;
         world.cast_shadows();
         Ok(Self {
             spec,
@@ -349,6 +333,25 @@ impl Scenario {
         writer.finish(&truth, Some(&self.metadata()))?;
         Ok(truth)
     }
+}
+
+/// The recipe, world and plan of `spec`, before the props' shadows are cast
+/// (the timeline does not need them, and they are the costly part).
+fn plan_timeline(spec: &ScenarioSpec) -> Result<(Recipe, World, Plan), ScenarioError> {
+    if spec.frames == 0 || spec.width < 16 || spec.height < 16 || !(spec.detail > 0.0 && spec.detail <= 4.0) {
+        return Err(ScenarioError::Invalid(format!(
+            "{} frames of {}x{} at detail {} (need frames > 0, sides >= 16, detail in (0, 4])",
+            spec.frames, spec.width, spec.height, spec.detail
+        )));
+    }
+    let recipe = Recipe::of(spec.name, spec.phase);
+    let mut style = recipe.world.clone();
+    style.texels_per_metre *= spec.detail;
+    let world_seed = noise::mix(&[spec.seed, spec.name as u64, spec.phase as u64, 0x3021d]);
+    let mut world = World::generate(style, world_seed);
+    let plan_seed = noise::mix(&[spec.seed, spec.phase as u64]);
+    let plan = Plan::build(spec.name, &recipe, plan_seed, spec.seed, spec.frames, &mut world);
+    Ok((recipe, world, plan))
 }
 
 /// The ground rectangle `x0, y0, x1, y1` the camera sees.

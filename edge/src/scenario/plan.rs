@@ -8,6 +8,7 @@ use super::camera::{Camera, CameraPose, FIELD_OF_VIEW_DEG};
 use super::noise::{noise_seed, rng, value};
 use super::path::Path;
 use super::recipe::{Recipe, FRAME_TIME};
+use super::sprite::Sprite;
 use super::world::{LandUse, Prop, World};
 use super::ScenarioName;
 use crate::geometry::BBox;
@@ -515,15 +516,22 @@ fn walk(path: &Path, speed: (f64, f64), frames: usize, r: &mut ChaCha8Rng, jogs:
         .collect()
 }
 
+/// The radius around an overhead prop's centre within which it hides what
+/// passes beneath, metres: most of its smaller half-side.
+pub fn cover_radius(sprite: &Sprite) -> f64 {
+    0.45 * f64::from(sprite.extent[0].min(sprite.extent[1]))
+}
+
 /// Bridges (cars) or awnings (people) across the target's route, plus trees
 /// overhanging it, so that the target is hidden now and then.
 ///
 /// Each occluder stands on the target's route, so how much of the timeline
 /// it hides depends on how far the target travels, not on the occluder count:
 /// a short phase (a 13-second walk of 20 m) is covered end to end by a dozen
-/// of them. So every occluder is budgeted by the frames it hides (the target
-/// within its cover radius), and one that would take the hidden frames past
-/// `recipe.max_hidden` of the timeline is tried elsewhere, then dropped.
+/// of them. So occluders are budgeted by the frames they hide (the target
+/// within their [`cover_radius`]), street trees already over the route
+/// included: one that would take the hidden frames past `recipe.max_hidden`
+/// of the timeline is dropped.
 fn place_route_occluders(
     name: ScenarioName,
     recipe: &Recipe,
@@ -536,58 +544,60 @@ fn place_route_occluders(
         return;
     }
     let budget = (recipe.max_hidden * n as f64).floor() as usize;
+    let under = |t: usize, at: [f64; 2], radius: f64| {
+        let p = target.poses[t].position;
+        (p[0] - at[0]).hypot(p[1] - at[1]) < radius
+    };
     let mut hidden = vec![false; n];
-    // Frames newly hidden by a cover of `radius` metres at `at`, if the budget allows them.
-    let claim = |hidden: &mut Vec<bool>, at: [f64; 2], radius: f64| -> bool {
-        let new: Vec<usize> = (0..n)
-            .filter(|&t| {
-                let p = target.poses[t].position;
-                !hidden[t] && (p[0] - at[0]).hypot(p[1] - at[1]) < radius
-            })
-            .collect();
-        let used = hidden.iter().filter(|&&h| h).count();
-        if used + new.len() > budget {
+    let mut used = 0;
+    // Marks the frames a cover of `radius` at `at` newly hides, unless that
+    // takes the hidden frames past `limit`.
+    let mut claim = |at: [f64; 2], radius: f64, limit: usize| {
+        let new: Vec<usize> = (0..n).filter(|&t| !hidden[t] && under(t, at, radius)).collect();
+        if used + new.len() > limit {
             return false;
         }
+        used += new.len();
         for t in new {
             hidden[t] = true;
         }
         true
     };
-    let sun = world.style.sun;
+    // Street trees over the route get half the budget at most (the others
+    // are felled), the route's own occluders the rest.
+    let sprites = &world.sprites;
+    world
+        .props
+        .retain(|q| !q.above || claim(q.position, cover_radius(&sprites[q.sprite]), budget / 2));
+    let mut place = |world: &mut World, sprite: Sprite, position: [f64; 2], heading: f64| {
+        if claim(position, cover_radius(&sprite), budget) {
+            let sprite = world.add_sprite(sprite);
+            world.props.push(Prop {
+                sprite,
+                position,
+                heading,
+                above: true,
+                shadow: None,
+            });
+        }
+    };
     for k in 0..recipe.route_occluders {
         let t = (n * (2 * k + 1) / (2 * recipe.route_occluders)).min(n - 1);
         let pose = target.poses[t];
-        let (sprite, heading, cover) = match name {
+        let (sprite, heading) = match name {
             ScenarioName::CarChaser => {
                 // A bridge across the road, square to it.
                 let road = (pose.heading / FRAC_PI_2).round() * FRAC_PI_2;
-                let width: f32 = r.random_range(8.0..13.0);
-                (bridge_sprite(width, 40.0), road, f64::from(width) / 2.0)
+                (bridge_sprite(r.random_range(8.0..13.0), 40.0), road)
             }
             ScenarioName::PersonFinder => {
                 let size = [r.random_range(3.0..6.0), r.random_range(3.0..5.0)];
-                let cover = 0.5 * f32::max(size[0], size[1]) as f64;
-                (
-                    awning_sprite(r, size),
-                    pose.heading + r.random_range(-0.3..0.3),
-                    cover,
-                )
+                (awning_sprite(r, size), pose.heading + r.random_range(-0.3..0.3))
             }
         };
-        if !claim(&mut hidden, pose.position, cover) {
-            continue;
-        }
-        let sprite = world.add_sprite(sprite);
-        world.props.push(Prop {
-            sprite,
-            position: pose.position,
-            heading,
-            above: true,
-            shadow: None,
-        });
+        place(world, sprite, pose.position, heading);
     }
-    let green = [0.16, 0.26, 0.1];
+    let (sun, green) = (world.style.sun, [0.16, 0.26, 0.1]);
     for k in 0..recipe.route_trees {
         // The same draws whether or not the tree is kept, so that the camera's
         // stream (drawn after this) does not depend on the budget.
@@ -602,23 +612,8 @@ fn place_route_occluders(
         let side = radius * r.random_range(0.3..0.9) * if r.random_bool(0.5) { 1.0 } else { -1.0 };
         let (s, c) = pose.heading.sin_cos();
         let position = [pose.position[0] - s * side, pose.position[1] + c * side];
-        // The canopy's edge wobbles between 0.78 and 1.18 of its radius.
-        if !claim(&mut hidden, position, 1.2 * radius) {
-            continue;
-        }
-        let sprite = world.add_sprite(canopy_sprite(
-            noise_seed(&[k as u64, 0x77ee]),
-            radius as f32,
-            sun,
-            green,
-        ));
-        world.props.push(Prop {
-            sprite,
-            position,
-            heading: 0.0,
-            above: true,
-            shadow: None,
-        });
+        let canopy = canopy_sprite(noise_seed(&[k as u64, 0x77ee]), radius as f32, sun, green);
+        place(world, canopy, position, 0.0);
     }
 }
 
@@ -637,7 +632,6 @@ fn plan_camera(
         focal * length / recipe.target_px.1,
         focal * length / recipe.target_px.0,
     );
-    let altitude = altitude_schedule(frames, h_lo, h_hi, r);
     let mut events = Vec::new();
     let gusts = (frames as f64 / recipe.gust_every).round() as usize;
     for _ in 0..gusts {
@@ -656,8 +650,8 @@ fn plan_camera(
     let span = frames / recipe.look_aways.max(1);
     if span >= 60 {
         for k in 0..recipe.look_aways {
-            // At most a fifth of its stretch, so that short phases keep the target.
-            let length = r.random_range(50..90).min(span / 5);
+            // At most a quarter of its stretch, so that short phases keep the target.
+            let length = r.random_range(50..90).min(span / 4);
             let frame = k * span + r.random_range(10..span - length);
             events.push(Event {
                 kind: EventKind::LookAway,
@@ -667,6 +661,14 @@ fn plan_camera(
         }
     }
     events.sort_by_key(|e| e.frame);
+    // The size extremes must be seen: not while the operator looks away
+    // (nor while the camera is still swinging back, its lag ~20 frames).
+    let watched = |t: usize| {
+        !events
+            .iter()
+            .any(|e| e.kind == EventKind::LookAway && t + 5 >= e.frame && t < e.frame + e.frames + 20)
+    };
+    let altitude = altitude_schedule(frames, h_lo, h_hi, watched, r);
     let mut look = target.poses[0].position;
     let (mut yaw, mut yaw_rate) = (r.random_range(0.0..TAU), 0.0f64);
     let mut shake = [0.0f64; 2];
@@ -730,27 +732,51 @@ fn plan_camera(
     (cameras, events)
 }
 
-/// Altitude keyframes every 60-140 frames between `lo` and `hi` (both
-/// reached), eased in log space.
-fn altitude_schedule(frames: usize, lo: f64, hi: f64, r: &mut ChaCha8Rng) -> Vec<f64> {
+/// Altitude keyframes between `lo` and `hi`, eased in log space. Keys are
+/// 0.6 to 1.4 times a period apart, the period being 100 frames or a quarter
+/// of the phase, whichever is shorter, so that a short phase has keys too;
+/// both extremes fall on `watched` keys inside the phase, one in each half
+/// of them, so that a phase always shows the whole range, never in one jump.
+fn altitude_schedule(
+    frames: usize,
+    lo: f64,
+    hi: f64,
+    watched: impl Fn(usize) -> bool,
+    r: &mut ChaCha8Rng,
+) -> Vec<f64> {
+    let period = (frames as f64 / 4.0).clamp(4.0, 100.0);
     let mut keys = vec![0usize];
     while *keys.last().unwrap() < frames {
-        keys.push(keys.last().unwrap() + r.random_range(60..140));
+        let gap = (period * r.random_range(0.6..1.4)).round() as usize;
+        keys.push(keys.last().unwrap() + gap.max(1));
     }
     let (llo, lhi) = (lo.ln(), hi.ln());
-    let mut values: Vec<f64> = keys.iter().map(|_| r.random_range(llo..lhi)).collect();
+    // The other keys mostly mid-range (the mean of two uniform draws), so
+    // that a short phase's typical size stays near the range's middle.
+    let mut values: Vec<f64> = keys
+        .iter()
+        .map(|_| (r.random_range(llo..lhi) + r.random_range(llo..lhi)) / 2.0)
+        .collect();
     values[0] = (llo + lhi) / 2.0;
-    // The extremes on two different inner keyframes that fall inside the phase.
-    let inner: Vec<usize> = (1..keys.len()).filter(|&k| keys[k] < frames).collect();
+    let inside = |k: &usize| keys[*k] < frames;
+    let mut inner: Vec<usize> = (1..keys.len())
+        .filter(inside)
+        .filter(|&k| watched(keys[k]))
+        .collect();
+    if inner.len() < 2 {
+        inner = (1..keys.len()).filter(inside).collect();
+    }
     if inner.len() >= 2 {
-        let a = inner[r.random_range(0..inner.len())];
-        let b = *inner
-            .iter()
-            .filter(|&&k| k != a)
-            .nth(r.random_range(0..inner.len() - 1))
-            .unwrap();
-        values[a] = llo;
-        values[b] = lhi;
+        let half = inner.len() / 2;
+        let a = inner[r.random_range(0..half)];
+        let b = inner[r.random_range(inner.len() - half..inner.len())];
+        let (first, second) = if r.random_bool(0.5) {
+            (llo, lhi)
+        } else {
+            (lhi, llo)
+        };
+        values[a] = first;
+        values[b] = second;
     }
     (0..frames)
         .map(|t| {

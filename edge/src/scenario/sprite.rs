@@ -40,28 +40,61 @@ impl Sprite {
             self.extent[1] + 2.0 * cast[1].abs(),
         ];
         let mut p = Painter::new(extent, tpm);
-        let taps = ((cast[0].hypot(cast[1]) * tpm).ceil() as usize + 1).max(2);
         let (w, h) = (p.width, p.height);
-        for j in 0..h {
-            for i in 0..w {
-                let u = (i as f32 + 0.5) / tpm - extent[0] / 2.0;
-                let v = (j as f32 + 0.5) / tpm - extent[1] / 2.0;
-                let alpha = (0..taps)
-                    .map(|k| {
-                        let t = k as f32 / (taps - 1) as f32;
-                        let (su, sv) = (u - t * cast[0], v - t * cast[1]);
-                        self.texture.alpha(
-                            0,
-                            (su + self.extent[0] / 2.0) * tpm,
-                            (sv + self.extent[1] / 2.0) * tpm,
-                        )
-                    })
-                    .fold(0.0f32, f32::max);
-                p.rgba[j * w + i] = [0.0, 0.0, 0.0, alpha];
-            }
+        // The outline itself, centred in the larger raster.
+        let margin = [
+            (extent[0] - self.extent[0]) / 2.0 * tpm,
+            (extent[1] - self.extent[1]) / 2.0 * tpm,
+        ];
+        let mut swept: Vec<f32> = (0..w * h)
+            .map(|k| {
+                let (i, j) = ((k % w) as f32 + 0.5, (k / w) as f32 + 0.5);
+                self.texture.alpha(0, i - margin[0], j - margin[1])
+            })
+            .collect();
+        // The sweep is a running maximum over `taps` copies one texel apart
+        // along the cast; doubling the covered copies each pass costs
+        // log2(taps) passes instead of `taps` samples per texel.
+        let taps = ((cast[0].hypot(cast[1]) * tpm).ceil() as usize + 1).max(2);
+        let step = [
+            cast[0] * tpm / (taps - 1) as f32,
+            cast[1] * tpm / (taps - 1) as f32,
+        ];
+        let mut covered = 1;
+        while covered < taps {
+            let shift = covered.min(taps - covered) as f32;
+            swept = shifted_max(&swept, w, h, [step[0] * shift, step[1] * shift]);
+            covered += shift as usize;
+        }
+        for (px, a) in p.rgba.iter_mut().zip(swept) {
+            *px = [0.0, 0.0, 0.0, a];
         }
         p.finish(0.0)
     }
+}
+
+/// `max(a(p), a(p - offset))` for every texel `p` of the `w x h` raster `a`,
+/// sampled bilinearly, zero outside.
+fn shifted_max(a: &[f32], w: usize, h: usize, offset: [f32; 2]) -> Vec<f32> {
+    let at = |x: isize, y: isize| {
+        if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
+            a[y as usize * w + x as usize]
+        } else {
+            0.0
+        }
+    };
+    let (fx, fy) = (offset[0].floor(), offset[1].floor());
+    let (tx, ty) = (offset[0] - fx, offset[1] - fy);
+    let (ox, oy) = (fx as isize, fy as isize);
+    (0..w * h)
+        .map(|k| {
+            // p - offset lies between texels (x - 1, y - 1) and (x, y).
+            let (x, y) = ((k % w) as isize - ox, (k / w) as isize - oy);
+            let near = at(x, y) * (1.0 - tx) + at(x - 1, y) * tx;
+            let far = at(x, y - 1) * (1.0 - tx) + at(x - 1, y - 1) * tx;
+            a[k].max(near * (1.0 - ty) + far * ty)
+        })
+        .collect()
 }
 
 /// Paints a sprite from signed-distance shapes, back to front.
@@ -182,5 +215,27 @@ mod tests {
         assert!((s.area - 3.0).abs() < 0.1, "{}", s.area);
         assert_eq!(s.texture.texel(40, 20), [255, 0, 0, 255]);
         assert_eq!(s.texture.texel(1, 1)[3], 0);
+    }
+
+    #[test]
+    fn shadow_silhouette_is_the_outline_swept_away_from_the_sun() {
+        // A 1 m square, 2 m tall, at 10 texels per metre; the sun in the
+        // west at 45 degrees casts 2 m towards +u.
+        let mut p = Painter::new([1.0, 1.0], 10.0);
+        p.fill(
+            |u, v| rounded_box(u, v, [0.0, 0.0], [0.5, 0.5], 0.0),
+            |_, _| [1.0; 3],
+            1.0,
+        );
+        let s = p.finish(2.0).shadow_silhouette(0.0, [-1.0, 0.0], 1.0);
+        assert_eq!(s.extent, [5.0, 1.0]);
+        let alpha = |u: f32| s.texture.texel(((u + 2.5) * 10.0) as usize, 5)[3];
+        for u in [-0.4, 0.0, 1.0, 2.0, 2.4] {
+            assert!(alpha(u) > 240, "u {u}: {}", alpha(u));
+        }
+        for u in [-2.4, -1.0, -0.7] {
+            assert_eq!(alpha(u), 0, "u {u}");
+        }
+        assert!((s.area - 3.0).abs() < 0.15, "{}", s.area);
     }
 }

@@ -59,55 +59,100 @@ fn truth_is_the_visible_part_of_the_projected_target() {
     }
 }
 
-/// Full-length timelines: the target's projected size spans at least 8x,
-/// it leaves the frame for a while, moves a few pixels per frame most of
-/// the time, and jumps far sometimes.
-#[test]
-#[ignore = "known failure (issue 2 open): person-finder test's target size spans only ~2x (16.5..34.8 px) instead of 8x; its 156 frames get too few altitude keyframes"]
-fn full_timelines_have_size_range_absences_and_hard_events() {
-    for name in ScenarioName::ALL {
-        for phase in Phase::ALL {
-            let spec = ScenarioSpec {
-                detail: 0.02,
-                ..ScenarioSpec::new(name, phase, DEFAULT_SEED)
-            };
-            let s = Scenario::new(spec).expect("valid spec");
-            let boxes: Vec<Option<BBox>> = (0..spec.frames)
-                .map(|i| s.plan().projected_target(s.world(), i, 720, 720))
-                .collect();
-            let on_screen: Vec<&BBox> = boxes
-                .iter()
-                .flatten()
-                .filter(|b| b.clip(720.0, 720.0).is_some())
-                .collect();
-            let sizes: Vec<f64> = on_screen.iter().map(|b| b.w.max(b.h)).collect();
-            let (lo, hi) = (
-                sizes.iter().copied().fold(f64::INFINITY, f64::min),
-                sizes.iter().copied().fold(0.0, f64::max),
-            );
-            assert!(hi / lo >= 8.0, "{name:?} {phase:?}: sizes {lo:.1}..{hi:.1}");
-            let off = spec.frames - on_screen.len();
-            assert!(off >= 10, "{name:?} {phase:?}: only {off} frames off-screen");
-            let steps: Vec<f64> = boxes
-                .windows(2)
-                .filter_map(|w| Some((w[0]?, w[1]?)))
-                .map(|(a, b)| {
-                    let ((ax, ay), (bx, by)) = (a.center(), b.center());
-                    (ax - bx).hypot(ay - by)
+/// A full-length timeline of one phase: its world (coarse terrain, no
+/// shadows) and plan.
+struct Timeline {
+    spec: ScenarioSpec,
+    world: World,
+    plan: Plan,
+}
+
+impl Timeline {
+    fn label(&self) -> String {
+        format!(
+            "{:?} {:?} seed {}",
+            self.spec.name, self.spec.phase, self.spec.seed
+        )
+    }
+
+    /// The target's projected box (before occlusion) in each 720x720 frame.
+    fn projected(&self) -> Vec<Option<BBox>> {
+        (0..self.spec.frames)
+            .map(|i| self.plan.projected_target(&self.world, i, 720, 720))
+            .collect()
+    }
+}
+
+/// Every phase's full timeline at seeds 1, 2 and 3, planned once (in
+/// parallel) for all the tests that look at them; planning rasterises
+/// nothing but a coarse terrain and the actors' sprites.
+fn timelines() -> &'static [Timeline] {
+    static ALL: std::sync::OnceLock<Vec<Timeline>> = std::sync::OnceLock::new();
+    ALL.get_or_init(|| {
+        let specs: Vec<ScenarioSpec> = (1..=3)
+            .flat_map(|seed| {
+                ScenarioName::ALL.into_iter().flat_map(move |name| {
+                    Phase::ALL.into_iter().map(move |phase| ScenarioSpec {
+                        detail: 0.02,
+                        ..ScenarioSpec::new(name, phase, seed)
+                    })
                 })
-                .collect();
-            let mut sorted = steps.clone();
-            sorted.sort_by(f64::total_cmp);
-            let median = sorted[sorted.len() / 2];
-            assert!(
-                median < 8.0,
-                "{name:?} {phase:?}: median motion {median:.1} px/frame"
-            );
-            assert!(
-                steps.iter().any(|&d| d > 30.0),
-                "{name:?} {phase:?}: no hard jump"
-            );
-        }
+            })
+            .collect();
+        specs
+            .into_par_iter()
+            .map(|spec| {
+                let (_, world, plan) = plan_timeline(&spec).expect("valid spec");
+                Timeline { spec, world, plan }
+            })
+            .collect()
+    })
+}
+
+/// Full-length timelines: the target's projected size spans at least 8x
+/// (the person-finder test phase's target staying the smallest), it moves
+/// a few pixels per frame most of the time, and jumps far sometimes.
+#[test]
+fn full_timelines_have_size_range_and_hard_events() {
+    let mut mean_log_size = std::collections::HashMap::new();
+    for t in timelines() {
+        let boxes = t.projected();
+        let sizes: Vec<f64> = boxes
+            .iter()
+            .flatten()
+            .filter(|b| b.clip(720.0, 720.0).is_some())
+            .map(|b| b.w.max(b.h))
+            .collect();
+        let (lo, hi) = (
+            sizes.iter().copied().fold(f64::INFINITY, f64::min),
+            sizes.iter().copied().fold(0.0, f64::max),
+        );
+        assert!(hi / lo >= 8.0, "{}: sizes {lo:.1}..{hi:.1}", t.label());
+        let mean = sizes.iter().map(|s| s.ln()).sum::<f64>() / sizes.len() as f64;
+        mean_log_size.insert((t.spec.name, t.spec.phase, t.spec.seed), mean);
+        let steps: Vec<f64> = boxes
+            .windows(2)
+            .filter_map(|w| Some((w[0]?, w[1]?)))
+            .map(|(a, b)| {
+                let ((ax, ay), (bx, by)) = (a.center(), b.center());
+                (ax - bx).hypot(ay - by)
+            })
+            .collect();
+        let mut sorted = steps.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        assert!(median < 8.0, "{}: median motion {median:.1} px/frame", t.label());
+        assert!(steps.iter().any(|&d| d > 30.0), "{}: no hard jump", t.label());
+    }
+    for seed in 1..=3 {
+        let size = |phase| mean_log_size[&(ScenarioName::PersonFinder, phase, seed)];
+        // A third smaller on average, at least.
+        assert!(
+            size(Phase::Test) < size(Phase::Train) - 0.4,
+            "person-finder seed {seed}: test target {:.1} px, train {:.1} px (geometric means)",
+            size(Phase::Test).exp(),
+            size(Phase::Train).exp()
+        );
     }
 }
 
@@ -160,40 +205,48 @@ fn bad_requests_are_refused() {
 }
 
 /// Every phase keeps its target on screen and out from under the route's
-/// occluders for at least 40 % of its frames (plan only: projected box at
-/// least 30 % inside the frame and not within an overhead prop's cover).
-/// The short person-finder test phase once had its whole 20 m walk covered.
+/// occluders for at least 45 % of its frames, and loses it both ways: off
+/// the frame for a while and under an occluder now and then (plan only:
+/// projected box at least 30 % inside the frame, not within an overhead
+/// prop's cover). The short person-finder test phase once had its whole
+/// 20 m walk covered.
 #[test]
-fn every_phase_has_its_target_present_often_enough() {
-    for name in ScenarioName::ALL {
-        for phase in Phase::ALL {
-            let spec = ScenarioSpec {
-                detail: 0.02,
-                ..ScenarioSpec::new(name, phase, DEFAULT_SEED)
-            };
-            let s = Scenario::new(spec).expect("valid spec");
-            let (plan, world) = (s.plan(), s.world());
-            let present = (0..spec.frames)
-                .filter(|&i| {
-                    let on_screen = plan.projected_target(world, i, 720, 720).is_some_and(|b| {
-                        b.clip(720.0, 720.0)
-                            .is_some_and(|c| c.w * c.h >= MIN_VISIBLE * b.w * b.h)
-                    });
-                    let p = plan.target.poses[i].position;
-                    let covered = world.props.iter().filter(|q| q.above).any(|q| {
-                        let e = world.sprites[q.sprite].extent;
-                        let cover = 0.35 * f64::from(e[0].min(e[1]));
-                        (q.position[0] - p[0]).hypot(q.position[1] - p[1]) < cover
-                    });
-                    on_screen && !covered
+fn every_phase_has_its_target_present_often_enough_and_absent_sometimes() {
+    for t in timelines() {
+        let (plan, world) = (&t.plan, &t.world);
+        let on_screen: Vec<bool> = t
+            .projected()
+            .iter()
+            .map(|p| {
+                p.is_some_and(|b| {
+                    b.clip(720.0, 720.0)
+                        .is_some_and(|c| c.w * c.h >= MIN_VISIBLE * b.w * b.h)
                 })
-                .count();
-            let share = present as f64 / spec.frames as f64;
-            assert!(
-                share >= 0.4,
-                "{name:?} {phase:?}: target present in {present} of {} frames",
-                spec.frames
-            );
-        }
+            })
+            .collect();
+        let covered: Vec<bool> = plan
+            .target
+            .poses
+            .iter()
+            .map(|pose| {
+                let p = pose.position;
+                world.props.iter().filter(|q| q.above).any(|q| {
+                    let cover = plan::cover_radius(&world.sprites[q.sprite]);
+                    (q.position[0] - p[0]).hypot(q.position[1] - p[1]) < cover
+                })
+            })
+            .collect();
+        let frames = t.spec.frames;
+        let count = |f: &dyn Fn(usize) -> bool| (0..frames).filter(|&i| f(i)).count();
+        let present = count(&|i| on_screen[i] && !covered[i]);
+        let off = count(&|i| !on_screen[i]);
+        let hidden = count(&|i| on_screen[i] && covered[i]);
+        let label = t.label();
+        assert!(
+            present as f64 >= 0.45 * frames as f64,
+            "{label}: target present in {present} of {frames} frames"
+        );
+        assert!(off >= 10, "{label}: only {off} frames off-screen");
+        assert!(hidden >= 1, "{label}: never hidden on screen");
     }
 }

@@ -4,7 +4,8 @@
 //!
 //! `--name car-chaser|person-finder --phase train|test --out DIR [--seed N] [--frames N] [--preview]`
 //! renders one folder; `--all --out DIR` renders all four into
-//! `DIR/<name>-<phase>` with previews; `--name objects --out DIR` writes a
+//! `DIR/<name>-<phase>` with previews (only the previews with
+//! `--preview-only`); `--name objects --out DIR` writes a
 //! contact sheet of pretraining scenes with their boxes.
 
 use anyhow::{bail, Context};
@@ -60,7 +61,8 @@ pub struct Args {
     #[arg(long)]
     preview: bool,
     /// Render only the contact sheet's 16 frames of the full timeline and
-    /// write `preview.png` (no sequence folder): a quick look at a scenario.
+    /// write `preview.png` (no sequence folder): a quick look at a scenario
+    /// (with `--all`, at all four).
     #[arg(long)]
     preview_only: bool,
     /// Render both scenarios in both phases, with previews.
@@ -81,12 +83,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for name in ScenarioName::ALL {
             for phase in Phase::ALL {
                 let dir = args.out.join(format!("{}-{}", name.as_str(), phase.as_str()));
-                sequences.push(render(
-                    ScenarioSpec::new(name, phase, args.seed),
-                    &dir,
-                    true,
-                    args.json,
-                )?);
+                let spec = ScenarioSpec::new(name, phase, args.seed);
+                sequences.push(if args.preview_only {
+                    preview_only(spec, &dir)?
+                } else {
+                    render(spec, &dir, true, args.json)?
+                });
             }
         }
         json!({ "sequences": sequences })

@@ -9,9 +9,34 @@ use super::sprite::Sprite;
 use super::world::World;
 use crate::geometry::BBox;
 
+/// A rectangle of pixels `x0, y0, x1, y1` (end exclusive).
+type PixelRect = (usize, usize, usize, usize);
+
 /// A placed sprite's screen-to-texel homography, its footprint (texels per
-/// pixel) and the pixel rectangle `x0, y0, x1, y1` it covers.
-type SpriteMapping = (Mat3, f32, (usize, usize, usize, usize));
+/// pixel) and the pixel rectangle it covers.
+type SpriteMapping = (Mat3, f32, PixelRect);
+
+/// Calls `f(pixel index, texel x, texel y)` for each pixel centre of
+/// `bounds` in front of the camera, in a `width`-wide canvas, stepping the
+/// homography's numerators and denominator along each row.
+fn for_each_pixel(width: usize, to_texel: &Mat3, bounds: PixelRect, mut f: impl FnMut(usize, f64, f64)) {
+    let h = to_texel;
+    for v in bounds.1..bounds.3 {
+        let (u0, vc) = (bounds.0 as f64 + 0.5, v as f64 + 0.5);
+        let mut p = [
+            h[0][0] * u0 + h[0][1] * vc + h[0][2],
+            h[1][0] * u0 + h[1][1] * vc + h[1][2],
+            h[2][0] * u0 + h[2][1] * vc + h[2][2],
+        ];
+        for u in bounds.0..bounds.2 {
+            // As in `camera::apply`: points at or behind infinity have no texel.
+            if p[2] > 1e-12 {
+                f(v * width + u, p[0] / p[2], p[1] / p[2]);
+            }
+            p = [p[0] + h[0][0], p[1] + h[1][0], p[2] + h[2][0]];
+        }
+    }
+}
 
 /// A frame being composed: linear-light RGB in `[0, 1]` and per-pixel labels
 /// (0 = nothing labelled).
@@ -91,27 +116,21 @@ impl Canvas {
         let Some((to_texel, footprint, bounds)) = self.sprite_mapping(cam, sprite, at, [0.0, 0.0]) else {
             return;
         };
-        let w = self.width as usize;
         let lod = sprite.texture.lod(footprint);
-        for v in bounds.1..bounds.3 {
-            for u in bounds.0..bounds.2 {
-                let Some((tx, ty)) = apply(&to_texel, u as f64 + 0.5, v as f64 + 0.5) else {
-                    continue;
-                };
-                let s = sprite.texture.sample(tx as f32, ty as f32, lod);
-                if s[3] <= 0.0 {
-                    continue;
-                }
-                let i = v * w + u;
-                let d = &mut self.rgb[i];
-                for c in 0..3 {
-                    d[c] = s[c] + d[c] * (1.0 - s[3]);
-                }
-                if let (Some(l), true) = (label, s[3] >= 0.5) {
-                    self.labels[i] = l;
-                }
+        let (rgb, labels) = (&mut self.rgb, &mut self.labels);
+        for_each_pixel(self.width as usize, &to_texel, bounds, |i, tx, ty| {
+            let s = sprite.texture.sample(tx as f32, ty as f32, lod);
+            if s[3] <= 0.0 {
+                return;
             }
-        }
+            let d = &mut rgb[i];
+            for c in 0..3 {
+                d[c] = s[c] + d[c] * (1.0 - s[3]);
+            }
+            if let (Some(l), true) = (label, s[3] >= 0.5) {
+                labels[i] = l;
+            }
+        });
     }
 
     /// Darkens the ground and whatever is already drawn under `sprite`'s
@@ -143,27 +162,16 @@ impl Canvas {
         let level = sprite
             .texture
             .level_for(footprint.max(1.0) * 2.0 + sprite.texels_per_metre * 0.15);
-        let w = self.width as usize;
-        for v in bounds.1..bounds.3 {
-            for u in bounds.0..bounds.2 {
-                let Some((tx, ty)) = apply(&to_texel, u as f64 + 0.5, v as f64 + 0.5) else {
-                    continue;
-                };
-                let mut alpha = 0.0f32;
-                for k in 0..taps {
+        self.darken_by(&to_texel, bounds, strength, |tx, ty| {
+            (0..taps)
+                .map(|k| {
                     let f = k as f64 / (taps - 1) as f64;
-                    let a = sprite
+                    sprite
                         .texture
-                        .alpha(level, (tx + step[0] * f) as f32, (ty + step[1] * f) as f32);
-                    alpha = alpha.max(a);
-                }
-                if alpha > 0.0 {
-                    let k = 1.0 - strength * alpha;
-                    let d = &mut self.rgb[v * w + u];
-                    *d = [d[0] * k, d[1] * k, d[2] * k];
-                }
-            }
-        }
+                        .alpha(level, (tx + step[0] * f) as f32, (ty + step[1] * f) as f32)
+                })
+                .fold(0.0f32, f32::max)
+        });
     }
 
     /// Darkens what is under a precomputed shadow `silhouette`
@@ -176,20 +184,29 @@ impl Canvas {
         let level = silhouette
             .texture
             .level_for(footprint.max(1.0) * 1.5 + silhouette.texels_per_metre * 0.15);
-        let w = self.width as usize;
-        for v in bounds.1..bounds.3 {
-            for u in bounds.0..bounds.2 {
-                let Some((tx, ty)) = apply(&to_texel, u as f64 + 0.5, v as f64 + 0.5) else {
-                    continue;
-                };
-                let alpha = silhouette.texture.alpha(level, tx as f32, ty as f32);
-                if alpha > 0.0 {
-                    let k = 1.0 - strength * alpha;
-                    let d = &mut self.rgb[v * w + u];
-                    *d = [d[0] * k, d[1] * k, d[2] * k];
-                }
+        self.darken_by(&to_texel, bounds, strength, |tx, ty| {
+            silhouette.texture.alpha(level, tx as f32, ty as f32)
+        });
+    }
+
+    /// Darkens each pixel of `bounds` by `strength` times `alpha` of its
+    /// texel position under `to_texel`.
+    fn darken_by(
+        &mut self,
+        to_texel: &Mat3,
+        bounds: PixelRect,
+        strength: f32,
+        alpha: impl Fn(f64, f64) -> f32,
+    ) {
+        let rgb = &mut self.rgb;
+        for_each_pixel(self.width as usize, to_texel, bounds, |i, tx, ty| {
+            let a = alpha(tx, ty);
+            if a > 0.0 {
+                let k = 1.0 - strength * a;
+                let d = &mut rgb[i];
+                *d = [d[0] * k, d[1] * k, d[2] * k];
             }
-        }
+        });
     }
 
     /// The screen-to-texel homography of a placed sprite, its footprint

@@ -250,3 +250,37 @@ fn every_phase_has_its_target_present_often_enough_and_absent_sometimes() {
         assert!(hidden >= 1, "{label}: never hidden on screen");
     }
 }
+
+#[test]
+fn written_files_do_not_depend_on_the_thread_count() {
+    let s = small(ScenarioName::PersonFinder, Phase::Test, 5, 4);
+    let files = |threads: usize| {
+        let dir = tempfile::tempdir().expect("temporary folder");
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("thread pool")
+            .install(|| s.write(dir.path(), |_, _| {}))
+            .expect("written");
+        let mut files = Vec::new();
+        read_tree(dir.path(), &mut files);
+        files.sort();
+        files
+    };
+    let (one, two) = (files(1), files(2));
+    assert!(one.len() >= 5, "{} files", one.len());
+    assert_eq!(one, two);
+}
+
+/// Every file under `dir` (recursively), named within its own folder, with its bytes.
+fn read_tree(dir: &std::path::Path, out: &mut Vec<(std::path::PathBuf, Vec<u8>)>) {
+    for entry in std::fs::read_dir(dir).expect("listed") {
+        let path = entry.expect("entry").path();
+        if path.is_dir() {
+            read_tree(&path, out);
+        } else {
+            let bytes = std::fs::read(&path).expect("read");
+            out.push((path.strip_prefix(dir).expect("inside").to_path_buf(), bytes));
+        }
+    }
+}

@@ -78,6 +78,9 @@ impl Texture {
     #[inline]
     pub fn sample(&self, x: f32, y: f32, lod: f32) -> [f32; 4] {
         let l0 = lod as usize;
+        if self.beyond(x, y, l0 + 1) {
+            return [0.0; 4];
+        }
         // Blend two levels only around the midpoint between them: half the
         // cost of full trilinear filtering, and still no popping while zooming.
         let t = ((lod - l0 as f32 - 0.5) * 2.5 + 0.5).clamp(0.0, 1.0);
@@ -101,6 +104,9 @@ impl Texture {
     /// shadows need, at a quarter of the cost of a colour sample.
     #[inline]
     pub fn alpha(&self, level: usize, x: f32, y: f32) -> f32 {
+        if self.beyond(x, y, level) {
+            return 0.0;
+        }
         let l = &self.levels[level];
         let scale = 1.0 / (1u32 << level) as f32;
         let (x, y) = (x * scale - 0.5, y * scale - 0.5);
@@ -110,6 +116,20 @@ impl Texture {
         let top = a + (b - a) * tx;
         let bottom = c + (d - c) * tx;
         (top + (bottom - top) * ty) * (1.0 / 255.0)
+    }
+
+    /// True when `x, y` is so far outside a transparent raster that no
+    /// texel of levels up to `level` reaches it (sprites' bounding boxes
+    /// are mostly such pixels, and the wrapped fetch is the slow path).
+    #[inline]
+    fn beyond(&self, x: f32, y: f32, level: usize) -> bool {
+        // A level-`level` texel is 2^level finest texels wide; the level's
+        // last texel may overhang the raster by one less, and bilinear
+        // filtering reaches half a texel further.
+        let reach = (2u32 << level.min(29)) as f32;
+        let l = &self.levels[0];
+        self.wrap == Wrap::Transparent
+            && (x <= -reach || y <= -reach || x >= l.width as f32 + reach || y >= l.height as f32 + reach)
     }
 
     #[inline]

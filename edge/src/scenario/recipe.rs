@@ -101,7 +101,7 @@ impl Recipe {
                     street_trees: if test { 0.6 } else { 0.35 },
                     ..town
                 },
-                target_px: if test { (3.0, 40.0) } else { (6.0, 90.0) },
+                target_px: if test { (6.0, 50.0) } else { (10.0, 130.0) },
                 speed: (1.2, 1.7),
                 others: if test { 70 } else { 30 },
                 lookalikes: if test { 12 } else { 4 },

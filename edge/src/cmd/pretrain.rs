@@ -1,5 +1,5 @@
 //! `clickbait-edge pretrain detector|segmenter ...`. `pretrain detector --out
-//! FILE.safetensors [--steps N] [--resume]` pretrains the detector on the
+//! FILE.safetensors [--steps N] [--resume] [--ship FILE]` pretrains the detector on the
 //! renderer's objectness scenes, with a progress bar and periodic
 //! checkpoints (optimizer state included, so that `--resume` continues where
 //! a run stopped); `pretrain segmenter` is in [`super::pretrain_segmenter`].
@@ -63,6 +63,10 @@ struct DetectorArgs {
     /// Continue from `--out` (weights, optimizer state, step count).
     #[arg(long)]
     resume: bool,
+    /// Also write the final weights here in half precision without the
+    /// optimizer state: the file the repository ships.
+    #[arg(long)]
+    ship: Option<PathBuf>,
     /// Device: cpu or cuda.
     #[arg(long, default_value = "cpu")]
     device: String,
@@ -139,6 +143,9 @@ fn detector(args: DetectorArgs) -> anyhow::Result<()> {
         }
     }
     bar.finish();
+    if let Some(ship) = &args.ship {
+        checkpoint::ship(&trainer, ship, &source).with_context(|| format!("writing {}", ship.display()))?;
+    }
     eprintln!(
         "{} steps of {config} -> {}",
         trainer.adam().steps(),

@@ -89,6 +89,32 @@ pub fn save(
     optimizer: bool,
 ) -> Result<Metadata, CheckpointError> {
     let weights = trainer.weights().map_err(FileError::tensor(path))?;
+    write(trainer, weights, path, source, optimizer)
+}
+
+/// Saves `trainer`'s weights in half precision and without optimizer state:
+/// the file the repository ships (half the size; loading converts back to
+/// the model's precision, and f16's 3 significant digits are far below
+/// what one online round changes).
+pub fn ship(trainer: &Trainer, path: &Path, source: &str) -> Result<Metadata, CheckpointError> {
+    let weights = trainer
+        .weights()
+        .and_then(|w| {
+            w.into_iter()
+                .map(|(name, t)| Ok((name, t.to_dtype(candle_core::DType::F16)?)))
+                .collect()
+        })
+        .map_err(FileError::tensor(path))?;
+    write(trainer, weights, path, source, false)
+}
+
+fn write(
+    trainer: &Trainer,
+    weights: HashMap<String, Tensor>,
+    path: &Path,
+    source: &str,
+    optimizer: bool,
+) -> Result<Metadata, CheckpointError> {
     let mut renames = Vec::new();
     let (tmp, weights_fnv1a) = write_tensors(&weights, path)?;
     renames.push((tmp, path.to_path_buf()));
@@ -244,6 +270,45 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names.len(), 3, "no temporary file left: {names:?}");
+    }
+
+    #[test]
+    fn shipped_weights_are_half_precision_and_load_close_to_the_original() {
+        let dir = tempfile::tempdir().unwrap();
+        let (full, half) = (
+            dir.path().join("full.safetensors"),
+            dir.path().join("half.safetensors"),
+        );
+        let dev = Device::Cpu;
+        let trainer = trained(&dev);
+        save(&trainer, &full, "test", false).unwrap();
+        let meta = ship(&trainer, &half, "test").unwrap();
+        assert!(meta.optimizer.is_none());
+        let size = |p: &Path| fs::metadata(p).unwrap().len() as f64;
+        assert!(
+            size(&half) < 0.55 * size(&full),
+            "{} vs {}",
+            size(&half),
+            size(&full)
+        );
+        let loaded = load_trainer(&half, &dev, AdamParams::default(), 2).unwrap();
+        for (name, t) in &trainer.weights().unwrap() {
+            let got = &loaded.weights().unwrap()[name];
+            assert_eq!(got.dtype(), t.dtype(), "{name}");
+            let err = (t - got)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            let scale = t.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+            assert!(
+                err <= 1e-3 * scale.max(1e-3),
+                "{name}: error {err} at scale {scale}"
+            );
+        }
     }
 
     #[test]

@@ -1,10 +1,11 @@
 //! `clickbait-edge toot` end to end with the tiny detector: a sequence
 //! folder split in time, the contract's JSON keys, `rounds.csv` and the
-//! final model.
+//! final model; `toot-compare`'s table and figures.
 
 use clickbait_edge::detect::SsdConfig;
 use clickbait_edge::geometry::BBox;
 use clickbait_edge::sequence::SequenceWriter;
+use clickbait_edge::toot::plot;
 use clickbait_edge::train::{checkpoint, AdamParams, Trainer};
 use image::{Rgb, RgbImage};
 use std::path::Path;
@@ -195,4 +196,8 @@ fn toot_compare_sets_p_f_to_the_lowest_p_max_and_writes_the_table() {
     let saved: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("table.json")).unwrap()).unwrap();
     assert_eq!(saved, json);
+    for figure in ["seq-ctb.png", "seq-itb.png", "p-max.png"] {
+        let image = image::open(out.join(figure)).unwrap_or_else(|e| panic!("{figure}: {e}"));
+        assert_eq!((image.width(), image.height()), plot::SIZE, "{figure}");
+    }
 }

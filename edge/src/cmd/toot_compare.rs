@@ -3,15 +3,17 @@
 //! strategy on each scenario, `P_f` set to the lowest `P_max` among them
 //! as in the paper, and the paper's Table I (clicks to `P_f`, mean ITB) as
 //! `OUT/table.md` and `OUT/table.json`, with each strategy's `rounds.csv`
-//! and model under `OUT/<scenario>/<strategy>/`.
+//! and model under `OUT/<scenario>/<strategy>/`, and the paper's figures:
+//! `OUT/<scenario>-ctb.png`, `OUT/<scenario>-itb.png` and `OUT/p-max.png`.
 
 use super::toot::{progress_bar, PhaseArgs, Phases, RunArgs};
 use anyhow::{bail, Context};
 use clickbait_edge::scenario::ScenarioName;
 use clickbait_edge::toot::compare::{compare, markdown};
-use clickbait_edge::toot::Strategy;
+use clickbait_edge::toot::{plot, Strategy};
+use image::RgbImage;
 use serde_json::json;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `toot-compare`.
 #[derive(clap::Args)]
@@ -84,8 +86,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|(strategy, outcome)| (*strategy, args.run.runs(), &outcome.mean))
             .collect();
         comparisons.push(compare(name, &results)?);
+        let series: Vec<_> = results
+            .iter()
+            .map(|&(strategy, _, mean)| (strategy, mean))
+            .collect();
+        save_png(
+            &args.out.join(format!("{name}-ctb.png")),
+            plot::ctb_over_frames(name, &series)?,
+        )?;
+        save_png(
+            &args.out.join(format!("{name}-itb.png")),
+            plot::itb_per_interaction(name, &series)?,
+        )?;
     }
     bar.finish_and_clear();
+    save_png(&args.out.join("p-max.png"), plot::p_max_bars(&comparisons)?)?;
 
     let table = markdown(&comparisons);
     let json = json!({ "eval_every": args.run.eval_every(), "scenarios": comparisons });
@@ -111,4 +126,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         print!("{table}");
         Ok(())
     }
+}
+
+fn save_png(path: &Path, image: RgbImage) -> anyhow::Result<()> {
+    image
+        .save(path)
+        .with_context(|| format!("writing {}", path.display()))
 }

@@ -8,9 +8,11 @@
 //! - [`testset`]: the test phase in memory and batched AP;
 //! - [`rounds`]: a run's timeline, the mean over runs, `rounds.csv`;
 //! - [`run`]: the runs themselves and their summary;
-//! - [`compare`]: strategies side by side up to a common `P_f` (Table I).
+//! - [`compare`]: strategies side by side up to a common `P_f` (Table I);
+//! - [`plot`]: the paper's figures of a comparison, as images.
 
 pub mod compare;
+pub mod plot;
 pub mod rounds;
 pub mod run;
 pub mod testset;
@@ -103,6 +105,14 @@ pub enum TootError {
         /// The underlying error.
         #[source]
         source: std::io::Error,
+    },
+    /// A figure could not be drawn.
+    #[error("{figure} plot: {message}")]
+    Plot {
+        /// The figure.
+        figure: String,
+        /// What the plotting library reported.
+        message: String,
     },
     /// The request makes no sense (no runs, no frames, a zero grid).
     #[error("invalid benchmark: {0}")]

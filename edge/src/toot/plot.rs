@@ -17,6 +17,9 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::ops::Range;
 use std::sync::OnceLock;
 
+/// The radius of an interaction's dot, in pixels: wider than the lines.
+const DOT: i32 = 5;
+
 /// Width and height of every figure, in pixels.
 pub const SIZE: (u32, u32) = (960, 600);
 
@@ -53,9 +56,16 @@ pub fn ctb_over_frames(scenario: &str, series: &[Series]) -> Result<RgbImage, To
     let x = padded(all.clone().map(|p| p.0), 0.0);
     let y = padded(all.map(|p| p.1).chain([0.0]), 0.1);
     draw(&figure, |area| {
-        let mut chart = chart(area, &format!("{scenario}: cumulative training benefit"), x, y)?;
+        let mut chart = chart(
+            area,
+            &format!("{scenario}: cumulative training benefit"),
+            x.clone(),
+            y,
+        )?;
         chart
             .configure_mesh()
+            .x_labels(integer_ticks(&x))
+            .x_label_formatter(&|v| format!("{v:.0}"))
             .x_desc("train frame (dots: user interactions)")
             .y_desc("CTB = P_i - P_0 (AP)")
             .label_style(text(16))
@@ -71,7 +81,7 @@ pub fn ctb_over_frames(scenario: &str, series: &[Series]) -> Result<RgbImage, To
                 .label(strategy.name())
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], color.stroke_width(2)));
             let clicks = points.iter().filter(|p| p.2);
-            chart.draw_series(clicks.map(|p| Circle::new((p.0, p.1), 3, color.filled())))?;
+            chart.draw_series(clicks.map(|p| Circle::new((p.0, p.1), DOT, color.filled())))?;
         }
         legend(&mut chart)
     })
@@ -105,9 +115,11 @@ pub fn itb_per_interaction(scenario: &str, series: &[Series]) -> Result<RgbImage
         n => format!("{scenario}: interaction training benefit ({n} with ITB <= 0 not shown)"),
     };
     draw(&figure, |area| {
-        let mut chart = chart(area, &title, x, y.log_scale())?;
+        let mut chart = chart(area, &title, x.clone(), y.log_scale())?;
         chart
             .configure_mesh()
+            .x_labels(integer_ticks(&x))
+            .x_label_formatter(&|v| format!("{v:.0}"))
             .x_desc("user interaction")
             .y_desc("ITB (AP gained, log scale)")
             .y_label_formatter(&|v| format!("{v:.0e}"))
@@ -120,7 +132,7 @@ pub fn itb_per_interaction(scenario: &str, series: &[Series]) -> Result<RgbImage
                 .draw_series(LineSeries::new(points.iter().copied(), color.stroke_width(2)))?
                 .label(strategy.name())
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], color.stroke_width(2)));
-            chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, color.filled())))?;
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, DOT, color.filled())))?;
         }
         legend(&mut chart)
     })
@@ -137,7 +149,8 @@ pub fn p_max_bars(comparisons: &[Comparison]) -> Result<RgbImage, TootError> {
         .map(|s| s.p_max)
         .fold(0.0, f64::max);
     let x = -0.5..comparisons.len() as f64 - 0.5;
-    let y = 0.0..(highest * 1.15).clamp(0.05, 1.05);
+    // Headroom above the tallest bar keeps the legend and values clear.
+    let y = 0.0..(highest * 1.4).max(0.05);
     let names: Vec<&str> = comparisons.iter().map(|c| c.scenario.as_str()).collect();
     let scenario_at = |v: &f64| {
         let k = v.round();
@@ -171,6 +184,9 @@ pub fn p_max_bars(comparisons: &[Comparison]) -> Result<RgbImage, TootError> {
                     s.map(|s| (g as f64 + offset, s.p_max))
                 })
                 .collect();
+            if bars.is_empty() {
+                continue; // not compared: no legend entry either
+            }
             let half = width * 0.45;
             chart
                 .draw_series(
@@ -222,6 +238,12 @@ fn padded(values: impl Iterator<Item = f64>, fraction: f64) -> Range<f64> {
     }
     let pad = (hi - lo) * fraction;
     lo - pad..hi + pad
+}
+
+/// At most 10 ticks on an axis of whole numbers, so that plotters' steps
+/// (1, 2, 5 times a power of ten) stay whole.
+fn integer_ticks(axis: &Range<f64>) -> usize {
+    ((axis.end - axis.start).floor() as usize + 1).clamp(2, 10)
 }
 
 /// Whole decades around the positive `values` (at least one decade; 1e-3

@@ -95,6 +95,8 @@ pub fn itb_per_interaction(scenario: &str, series: &[Series]) -> Result<RgbImage
     no_series(&figure, series)?;
     let mut lines = Vec::new();
     let mut left_out = 0;
+    // The x axis spans every interaction, also those the log axis leaves out.
+    let mut interactions = 1;
     for &(strategy, mean) in series {
         let curve = rounds::curve(mean)?;
         let itbs = curve.itbs(1, curve.rounds());
@@ -105,10 +107,11 @@ pub fn itb_per_interaction(scenario: &str, series: &[Series]) -> Result<RgbImage
             .map(|(k, &(_, itb))| ((k + 1) as f64, itb))
             .collect();
         left_out += itbs.len() - positive.len();
+        interactions = interactions.max(itbs.len());
         lines.push((strategy, positive));
     }
     let points = lines.iter().flat_map(|(_, points)| points);
-    let x = padded(points.clone().map(|p| p.0).chain([1.0]), 0.05);
+    let x = padded([1.0, interactions as f64].into_iter(), 0.05);
     let y = decades(points.map(|p| p.1));
     let title = match left_out {
         0 => format!("{scenario}: interaction training benefit"),

@@ -385,6 +385,10 @@ mod tests {
         let series = [(Strategy::Bbox, &untrained)];
         assert_eq!(ctb_over_frames("toy", &series).unwrap().dimensions(), SIZE);
         assert_eq!(itb_per_interaction("toy", &series).unwrap().dimensions(), SIZE);
+        // Only losses: nothing to draw on a log axis, yet a readable empty plot.
+        let losing = timeline(&[true, true], &[0.3, 0.2, 0.1]);
+        let image = itb_per_interaction("toy", &[(Strategy::Click, &losing)]).unwrap();
+        assert_eq!(image.dimensions(), SIZE);
     }
 
     #[test]

@@ -1,10 +1,11 @@
-//! `clickbait-edge toot --train DIR --test DIR --strategy bbox|click|track
+//! `clickbait-edge toot --train DIR --test DIR --strategy bbox|click|track|...
 //! [--runs N] [--seed N] [--eval-every K] [--p-f P] --out OUT [--json]` (or
 //! `--seq DIR --split F`): the ToOT benchmark of one strategy, writing
 //! `OUT/rounds.csv` and `OUT/model.safetensors` (run 1's final weights).
 //! The pieces `toot-compare` shares live here too.
 
 use anyhow::{bail, Context};
+use clap::builder::TypedValueParser as _;
 use clickbait_edge::detect;
 use clickbait_edge::segment::{self, Segmenter};
 use clickbait_edge::sequence::Sequence;
@@ -23,25 +24,11 @@ const QUICK_EVAL_EVERY: usize = 4;
 /// The evaluation grid by default, in rounds.
 const EVAL_EVERY: usize = 25;
 
-/// What `--strategy` accepts.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-enum StrategyArg {
-    /// Ground-truth boxes on every target frame.
-    Bbox,
-    /// The segmenter's box for a click on every target frame.
-    Click,
-    /// Clicks only when the tracker has no target.
-    Track,
-}
-
-impl From<StrategyArg> for Strategy {
-    fn from(arg: StrategyArg) -> Self {
-        match arg {
-            StrategyArg::Bbox => Strategy::Bbox,
-            StrategyArg::Click => Strategy::Click,
-            StrategyArg::Track => Strategy::Track,
-        }
-    }
+/// Parses a strategy by its name ([`Strategy::name`]), listing every name
+/// in the help and in the error for an unknown one.
+pub fn strategy_parser() -> impl clap::builder::TypedValueParser<Value = Strategy> {
+    clap::builder::PossibleValuesParser::new(Strategy::ALL.map(Strategy::name))
+        .map(|name| Strategy::from_name(&name).expect("a listed name"))
 }
 
 /// Arguments of `toot`.
@@ -49,9 +36,11 @@ impl From<StrategyArg> for Strategy {
 pub struct Args {
     #[command(flatten)]
     phases: PhaseArgs,
-    /// The training strategy.
-    #[arg(long, value_enum)]
-    strategy: StrategyArg,
+    /// The training strategy: the paper's bbox, click or track, or ours:
+    /// track+reacquire (the detector restarts a failed tracker), track+select
+    /// (no rounds on tracked frames the detector already gets right).
+    #[arg(long, value_parser = strategy_parser())]
+    strategy: Strategy,
     /// The final performance P_f to count clicks to.
     #[arg(long)]
     p_f: Option<f64>,
@@ -309,7 +298,7 @@ impl Phases {
 
 /// Runs the benchmark, writes its files and prints the summary.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let strategy = Strategy::from(args.strategy);
+    let strategy = args.strategy;
     let phases = args.phases.open()?;
     let models = args.run.models()?;
     let prepared = args.run.prepare(&phases, &models)?;

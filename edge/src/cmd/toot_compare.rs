@@ -6,7 +6,7 @@
 //! and model under `OUT/<scenario>/<strategy>/`, and the paper's figures:
 //! `OUT/<scenario>-ctb.png`, `OUT/<scenario>-itb.png` and `OUT/p-max.png`.
 
-use super::toot::{progress_bar, PhaseArgs, Phases, RunArgs};
+use super::toot::{progress_bar, strategy_parser, PhaseArgs, Phases, RunArgs};
 use anyhow::{bail, Context};
 use clickbait_edge::scenario::ScenarioName;
 use clickbait_edge::toot::compare::{compare, markdown};
@@ -26,6 +26,10 @@ pub struct Args {
     phases: PhaseArgs,
     #[command(flatten)]
     run: RunArgs,
+    /// The strategies to run, comma-separated; all by default. The paper's
+    /// (bbox, click, track) set `P_f` when any of them runs.
+    #[arg(long, value_delimiter = ',', value_parser = strategy_parser(), default_values_t = Strategy::ALL)]
+    strategies: Vec<Strategy>,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -70,12 +74,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(|(_, phases)| args.run.prepare(phases, &models))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let rows: usize = prepared.iter().map(|(train, _)| train.frames.len() + 1).sum();
-    let bar = progress_bar(rows * args.run.runs() * Strategy::ALL.len())?;
+    let bar = progress_bar(rows * args.run.runs() * args.strategies.len())?;
     let began = std::time::Instant::now();
     let mut comparisons = Vec::new();
     for ((name, _), phases) in scenarios.iter().zip(&prepared) {
         let mut outcomes = Vec::new();
-        for strategy in Strategy::ALL {
+        for &strategy in &args.strategies {
             let outcome = args.run.benchmark(&models, phases, strategy, None, &bar)?;
             args.run
                 .write(&args.out.join(name).join(strategy.name()), &models, &outcome)?;
@@ -114,7 +118,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     eprintln!(
         "{} scenarios x {} strategies x {} runs, AP every {} rounds: {:.0} s -> {}",
         comparisons.len(),
-        Strategy::ALL.len(),
+        args.strategies.len(),
         args.run.runs(),
         args.run.eval_every(),
         began.elapsed().as_secs_f64(),

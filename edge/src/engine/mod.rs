@@ -25,9 +25,15 @@
 //! dropped rounds; a tracked frame whose round would be dropped is not even
 //! segmented. A user's annotation that arrives while a round runs still
 //! starts the tracker; only its own round is dropped.
+//!
+//! Two [`Extensions`] beyond the paper can be switched on: re-acquiring a
+//! lost target from the detector under training, and skipping the rounds
+//! of tracked frames the detector already gets right.
 
+mod extensions;
 mod parts;
 
+pub use extensions::{Extensions, Reacquire, SkipKnown};
 pub use parts::{ClickSegmenter, RoundRunner};
 
 use crate::geometry::BBox;
@@ -71,15 +77,21 @@ pub enum RoundOutcome {
     Started(BBox),
     /// A round was due but the runner was busy (see the module docs).
     Dropped,
+    /// A round was due but the detector already finds the target
+    /// ([`SkipKnown`]).
+    Skipped,
 }
 
 /// The engine's answer for one frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Step {
     /// The tracker on this frame: on an annotation the box it was started
-    /// from (or why it refused it), otherwise its update; `None` when no
-    /// tracker ran.
+    /// from (or why it refused it), otherwise its update (or the box it
+    /// was restarted on, see `reacquired`); `None` when no tracker ran.
     pub tracker: Option<Result<BBox, TrackFailure>>,
+    /// The tracker failed on this frame and was restarted on the
+    /// detector's box ([`Reacquire`]).
+    pub reacquired: bool,
     /// The frame's training event.
     pub round: RoundOutcome,
 }
@@ -102,6 +114,11 @@ pub struct Counters {
     pub rounds: u64,
     /// Training events dropped because a round was running.
     pub dropped: u64,
+    /// Training events skipped because the detector already found the
+    /// target ([`SkipKnown`]).
+    pub skipped: u64,
+    /// Tracker failures recovered from the detector ([`Reacquire`]).
+    pub reacquired: u64,
 }
 
 /// Why the engine could not handle a frame. A click the segmenter refuses
@@ -124,6 +141,9 @@ pub enum EngineError {
     /// The round runner failed.
     #[error("training round: {0}")]
     Round(#[source] candle_core::Error),
+    /// The detector under training failed on the frame.
+    #[error("detecting on the frame: {0}")]
+    Detect(#[source] candle_core::Error),
 }
 
 /// The state machine over a segmenter `S`, an optional tracker `T` and a
@@ -132,18 +152,29 @@ pub struct Engine<S, T, R> {
     segmenter: S,
     tracker: Option<T>,
     runner: R,
+    extensions: Extensions,
     state: State,
+    /// The target's last box, annotated or tracked: where re-acquisition
+    /// looks.
+    last: Option<BBox>,
     counters: Counters,
 }
 
 impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
     /// An engine, `Waiting`; without `tracker` it never leaves that state.
     pub fn new(segmenter: S, tracker: Option<T>, runner: R) -> Self {
+        Self::with_extensions(segmenter, tracker, runner, Extensions::default())
+    }
+
+    /// [`Engine::new`] with `extensions` switched on.
+    pub fn with_extensions(segmenter: S, tracker: Option<T>, runner: R, extensions: Extensions) -> Self {
         Self {
             segmenter,
             tracker,
             runner,
+            extensions,
             state: State::Waiting,
+            last: None,
             counters: Counters::default(),
         }
     }
@@ -177,6 +208,7 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
         };
         self.counters.frames += 1;
         self.counters.annotations += 1;
+        self.last = Some(target);
         let tracker = self
             .tracker
             .as_mut()
@@ -190,7 +222,11 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
         } else {
             self.drop_event()
         };
-        Ok(Step { tracker, round })
+        Ok(Step {
+            tracker,
+            reacquired: false,
+            round,
+        })
     }
 
     /// `frame` without user input: while tracking, the tracker follows the
@@ -200,6 +236,7 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
         self.counters.frames += 1;
         let idle = Step {
             tracker: None,
+            reacquired: false,
             round: RoundOutcome::NoEvent,
         };
         let (State::Tracking, Some(tracker)) = (self.state, self.tracker.as_mut()) else {
@@ -208,18 +245,64 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
         let (w, h) = (frame.width() as f64, frame.height() as f64);
         let update = tracker.update(frame);
         let visible = update.and_then(|b| b.clip(w, h).ok_or(TrackFailure::LeftFrame));
-        let tracker = Some(visible.and(update));
-        let Ok(visible) = visible else {
-            self.state = State::Waiting;
-            return Ok(Step { tracker, ..idle });
+        let (tracked, visible, reacquired) = match visible {
+            Ok(visible) => (update, visible, false),
+            Err(failure) => match self.reacquire(frame)? {
+                Some(found) => (Ok(found), found, true),
+                None => {
+                    self.state = State::Waiting;
+                    return Ok(Step {
+                        tracker: Some(Err(failure)),
+                        ..idle
+                    });
+                }
+            },
         };
+        self.last = Some(visible);
         let round = if self.runner.is_idle() {
             let target = self.segment(frame, visible.center())?;
-            self.start_round(frame, target)?
+            if self.known(frame, target)? {
+                self.counters.skipped += 1;
+                RoundOutcome::Skipped
+            } else {
+                self.start_round(frame, target)?
+            }
         } else {
             self.drop_event()
         };
-        Ok(Step { tracker, round })
+        Ok(Step {
+            tracker: Some(tracked),
+            reacquired,
+            round,
+        })
+    }
+
+    /// With [`Reacquire`] on: the detector's box for the target lost on
+    /// `frame`, with the tracker restarted on it.
+    fn reacquire(&mut self, frame: &RgbImage) -> Result<Option<BBox>, EngineError> {
+        let (Some(rule), Some(last), Some(tracker)) =
+            (self.extensions.reacquire, self.last, self.tracker.as_mut())
+        else {
+            return Ok(None);
+        };
+        let detections = self.runner.detect(frame).map_err(EngineError::Detect)?;
+        let Some(found) = rule.pick(&detections, last) else {
+            return Ok(None);
+        };
+        if tracker.init(frame, found).is_err() {
+            return Ok(None);
+        }
+        self.counters.reacquired += 1;
+        Ok(Some(found))
+    }
+
+    /// With [`SkipKnown`] on: whether the detector already finds `target`.
+    fn known(&self, frame: &RgbImage, target: BBox) -> Result<bool, EngineError> {
+        let Some(rule) = self.extensions.skip_known else {
+            return Ok(false);
+        };
+        let detections = self.runner.detect(frame).map_err(EngineError::Detect)?;
+        Ok(rule.known(&detections, target))
     }
 
     /// The user says the tracker has lost the target: back to `Waiting`

@@ -2,6 +2,7 @@
 //! traits so that the engine's tests run on fakes, with their
 //! implementations for the real [`Segmenter`] and [`Trainer`].
 
+use crate::detect::ScoredBox;
 use crate::geometry::BBox;
 use crate::segment::{SegmentError, Segmenter};
 use crate::train::Trainer;
@@ -36,6 +37,10 @@ pub trait RoundRunner {
     /// (frame pixels). A synchronous runner trains before it returns; a
     /// background one hands the round over and returns at once.
     fn start_round(&mut self, frame: &Arc<RgbImage>, target: BBox) -> candle_core::Result<()>;
+
+    /// The current model's detections on `frame`, best first (for the
+    /// engine's [extensions](super::Extensions)).
+    fn detect(&self, frame: &RgbImage) -> candle_core::Result<Vec<ScoredBox>>;
 }
 
 /// The trainer itself is a synchronous runner: always idle when asked,
@@ -48,5 +53,9 @@ impl RoundRunner for Trainer {
 
     fn start_round(&mut self, frame: &Arc<RgbImage>, target: BBox) -> candle_core::Result<()> {
         self.round(frame, target).map(drop)
+    }
+
+    fn detect(&self, frame: &RgbImage) -> candle_core::Result<Vec<ScoredBox>> {
+        self.live_detector().detect(frame)
     }
 }

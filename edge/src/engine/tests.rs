@@ -3,6 +3,7 @@
 //! runner that records its rounds and can be made busy.
 
 use super::*;
+use crate::detect::ScoredBox;
 use std::cell::RefCell;
 use std::collections::VecDeque;
 
@@ -53,12 +54,15 @@ impl Tracker for ScriptedTracker {
     }
 }
 
-/// Records the target of every round; refuses new rounds while `busy`.
+/// Records the target of every round; refuses new rounds while `busy`;
+/// "detects" `detections` on every frame.
 #[derive(Default)]
 struct RecordingRunner {
     busy: bool,
     fail: bool,
     rounds: Vec<BBox>,
+    detections: Vec<ScoredBox>,
+    detect_calls: std::cell::Cell<usize>,
 }
 
 impl RoundRunner for RecordingRunner {
@@ -72,6 +76,11 @@ impl RoundRunner for RecordingRunner {
         }
         self.rounds.push(target);
         Ok(())
+    }
+
+    fn detect(&self, _: &RgbImage) -> candle_core::Result<Vec<ScoredBox>> {
+        self.detect_calls.set(self.detect_calls.get() + 1);
+        Ok(self.detections.clone())
     }
 }
 
@@ -131,7 +140,7 @@ fn a_click_is_segmented_starts_the_tracker_and_trains() {
             frames: 1,
             annotations: 1,
             rounds: 1,
-            dropped: 0
+            ..Counters::default()
         }
     );
 }
@@ -244,7 +253,8 @@ fn a_busy_runner_drops_events_but_the_tracker_sees_every_frame() {
             frames: 4,
             annotations: 2,
             rounds: 2,
-            dropped: 2
+            dropped: 2,
+            ..Counters::default()
         }
     );
 }
@@ -279,4 +289,106 @@ fn a_refused_click_changes_nothing_and_round_errors_surface() {
     let err = e.annotate(&frame(), CLICK).unwrap_err();
     assert!(err.to_string().contains("training round: out of memory"), "{err}");
     assert_eq!(e.counters().rounds, 0);
+}
+
+#[test]
+fn the_paper_engine_never_asks_the_detector() {
+    let seg = SquareSegmenter::default();
+    let tracked = BBox::new(30.0, 20.0, 16.0, 8.0);
+    let mut e = engine(&seg, &[Ok(tracked), Err(TrackFailure::NoPoints)]);
+    e.annotate(&frame(), CLICK).unwrap();
+    e.advance(&frame()).unwrap();
+    e.advance(&frame()).unwrap();
+    assert_eq!(e.runner().detect_calls.get(), 0);
+}
+
+/// An engine with `extensions` whose runner detects `detections`.
+fn extended<'a>(
+    segmenter: &'a SquareSegmenter,
+    updates: &[Result<BBox, TrackFailure>],
+    extensions: Extensions,
+    detections: &[ScoredBox],
+) -> TestEngine<'a> {
+    let tracker = ScriptedTracker {
+        updates: updates.iter().copied().collect(),
+        ..Default::default()
+    };
+    let runner = RecordingRunner {
+        detections: detections.to_vec(),
+        ..Default::default()
+    };
+    Engine::with_extensions(segmenter, Some(tracker), runner, extensions)
+}
+
+#[test]
+fn a_lost_target_the_detector_finds_restarts_the_tracker_without_a_click() {
+    let seg = SquareSegmenter::default();
+    let found = BBox::new(22.0, 26.0, 10.0, 10.0);
+    let far = BBox::new(50.0, 50.0, 10.0, 10.0);
+    let reacquire = Extensions {
+        reacquire: Some(Reacquire::default()),
+        ..Extensions::default()
+    };
+    let detections = [
+        ScoredBox {
+            score: 0.9,
+            bbox: far,
+        },
+        ScoredBox {
+            score: 0.8,
+            bbox: found,
+        },
+    ];
+    let mut e = extended(&seg, &[Err(TrackFailure::NoPoints)], reacquire, &detections);
+    e.annotate(&frame(), CLICK).unwrap();
+    let step = e.advance(&frame()).unwrap();
+    assert!(step.reacquired);
+    assert_eq!(step.tracker, Some(Ok(found)));
+    assert_eq!(tracker(&e).inits[1], found, "restarted on the near box");
+    assert_eq!(
+        seg.clicks.borrow()[1],
+        found.center(),
+        "segmented as a tracked frame"
+    );
+    assert!(step.trained());
+    assert_eq!(e.state(), State::Tracking);
+    let c = e.counters();
+    assert_eq!((c.annotations, c.rounds, c.reacquired), (1, 2, 1));
+
+    // Nothing confident nearby: wait for the user as the paper does.
+    let mut e = extended(&seg, &[Err(TrackFailure::NoPoints)], reacquire, &detections[..1]);
+    e.annotate(&frame(), CLICK).unwrap();
+    let step = e.advance(&frame()).unwrap();
+    assert!(!step.reacquired);
+    assert_eq!(step.tracker, Some(Err(TrackFailure::NoPoints)));
+    assert_eq!(e.state(), State::Waiting);
+}
+
+#[test]
+fn a_tracked_frame_the_detector_already_gets_right_skips_its_round() {
+    let seg = SquareSegmenter::default();
+    let tracked = BBox::new(30.0, 20.0, 16.0, 8.0);
+    let segmented = BBox::from_center(38.0, 24.0, 10.0, 10.0);
+    let skip = Extensions {
+        skip_known: Some(SkipKnown::default()),
+        ..Extensions::default()
+    };
+    let detections = [ScoredBox {
+        score: 0.9,
+        bbox: segmented,
+    }];
+    let mut e = extended(&seg, &[Ok(tracked)], skip, &detections);
+    // The user's own click always trains.
+    e.annotate(&frame(), Annotation::Box(segmented)).unwrap();
+    let step = e.advance(&frame()).unwrap();
+    assert_eq!(step.round, RoundOutcome::Skipped);
+    assert!(!step.trained());
+    assert_eq!(e.state(), State::Tracking);
+    let c = e.counters();
+    assert_eq!((c.rounds, c.skipped), (1, 1));
+
+    // A target it misses trains.
+    let mut e = extended(&seg, &[Ok(tracked)], skip, &[]);
+    e.annotate(&frame(), CLICK).unwrap();
+    assert!(e.advance(&frame()).unwrap().trained());
 }

@@ -1,6 +1,8 @@
 //! Strategies compared on a scenario as in the paper's Table I: `P_f` is
-//! the lowest `P_max` among the strategies, so every one reaches it, and
-//! each is summarised up to it (clicks to `P_f`, mean ITB).
+//! the lowest `P_max` among the paper's strategies, so every one of them
+//! reaches it, and each strategy is summarised up to it (clicks to `P_f`,
+//! mean ITB). Our strategies are held to the paper's `P_f`: one that never
+//! reaches it shows no clicks to `P_f`.
 
 use super::run::Summary;
 use super::{Strategy, Timeline, TootError};
@@ -12,7 +14,8 @@ use std::fmt::Write as _;
 pub struct Comparison {
     /// The scenario's name.
     pub scenario: String,
-    /// The common final performance: the lowest `P_max`.
+    /// The common final performance: the lowest `P_max` of the paper's
+    /// strategies (of all when none of them ran).
     pub p_f: f64,
     /// Each strategy summarised up to `p_f`, in the order given.
     pub strategies: Vec<Summary>,
@@ -23,9 +26,12 @@ pub fn compare(scenario: &str, results: &[(Strategy, usize, &Timeline)]) -> Resu
     if results.is_empty() {
         return Err(TootError::Invalid(format!("{scenario}: no strategy to compare")));
     }
+    let any_paper = results.iter().any(|r| r.0.in_paper());
     let mut p_f = f64::INFINITY;
     for &(strategy, runs, mean) in results {
-        p_f = p_f.min(Summary::of(strategy, runs, None, mean)?.p_max);
+        if strategy.in_paper() || !any_paper {
+            p_f = p_f.min(Summary::of(strategy, runs, None, mean)?.p_max);
+        }
     }
     let strategies = results
         .iter()
@@ -111,5 +117,18 @@ mod tests {
             "| toy | track | 5 | 0.100 | 0.500 | 0.500 | 2 | 1 | 1 | 4.00e-1 |"
         );
         assert!(compare("none", &[]).is_err());
+    }
+
+    #[test]
+    fn our_strategies_are_held_to_the_papers_p_f() {
+        let bbox = vec![row(0, 0, false, Some(0.1)), row(1, 1, true, Some(0.6))];
+        let ours = vec![row(0, 0, false, Some(0.1)), row(1, 1, true, Some(0.4))];
+        let results = [(Strategy::Bbox, 1, &bbox), (Strategy::TrackSelect, 1, &ours)];
+        let c = compare("toy", &results).unwrap();
+        assert_eq!(c.p_f, 0.6, "track+select's lower P_max does not lower P_f");
+        assert_eq!(c.strategies[1].clicks_to_p_f, None);
+        // Alone, ours set P_f.
+        let c = compare("toy", &results[1..]).unwrap();
+        assert_eq!(c.p_f, 0.4);
     }
 }

@@ -22,7 +22,7 @@ pub use rounds::{Row, Timeline};
 pub use run::{Benchmark, Outcome, StartingWeights, Summary, TrainPhase};
 pub use testset::TestSet;
 
-use crate::engine::EngineError;
+use crate::engine::{EngineError, Extensions, Reacquire, SkipKnown};
 use crate::metrics::BenefitError;
 use crate::sequence::SequenceError;
 use serde::Serialize;
@@ -41,11 +41,25 @@ pub enum Strategy {
     /// Clicks only when the tracker has no target; trains on every frame
     /// the tracker holds.
     Track,
+    /// `Track`, and when the tracker fails the detector under training
+    /// restarts it without a click where it is confident ([`Reacquire`]).
+    #[serde(rename = "track+reacquire")]
+    TrackReacquire,
+    /// `Track` without the rounds of tracked frames on which the detector
+    /// already finds the target ([`SkipKnown`]).
+    #[serde(rename = "track+select")]
+    TrackSelect,
 }
 
 impl Strategy {
-    /// Every strategy.
-    pub const ALL: [Strategy; 3] = [Strategy::Bbox, Strategy::Click, Strategy::Track];
+    /// Every strategy: the paper's three, then ours.
+    pub const ALL: [Strategy; 5] = [
+        Strategy::Bbox,
+        Strategy::Click,
+        Strategy::Track,
+        Strategy::TrackReacquire,
+        Strategy::TrackSelect,
+    ];
 
     /// The command-line name.
     pub fn name(self) -> &'static str {
@@ -53,12 +67,39 @@ impl Strategy {
             Strategy::Bbox => "bbox",
             Strategy::Click => "click",
             Strategy::Track => "track",
+            Strategy::TrackReacquire => "track+reacquire",
+            Strategy::TrackSelect => "track+select",
         }
+    }
+
+    /// The strategy named `name` ([`Strategy::name`]).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    /// True for the paper's strategies (Section V-B), whose lowest `P_max`
+    /// is Table I's `P_f`.
+    pub fn in_paper(self) -> bool {
+        matches!(self, Strategy::Bbox | Strategy::Click | Strategy::Track)
     }
 
     /// True when the engine runs a tracker for it.
     pub fn tracks(self) -> bool {
-        self == Strategy::Track
+        !matches!(self, Strategy::Bbox | Strategy::Click)
+    }
+
+    /// The engine's behaviours beyond the paper for it.
+    pub fn extensions(self) -> Extensions {
+        Extensions {
+            reacquire: (self == Strategy::TrackReacquire).then(Reacquire::default),
+            skip_known: (self == Strategy::TrackSelect).then(SkipKnown::default),
+        }
+    }
+}
+
+impl std::fmt::Display for Strategy {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 

@@ -215,13 +215,15 @@ fn no_series(figure: &str, series: &[Series]) -> Result<(), TootError> {
     }
 }
 
-/// The paper's colours are not given; these three tell apart in print and
-/// for the common colour blindnesses.
+/// The paper's colours are not given; these (Okabe and Ito's) tell apart in
+/// print and for the common colour blindnesses.
 fn colour(strategy: Strategy) -> RGBColor {
     match strategy {
         Strategy::Bbox => RGBColor(0, 114, 178),
         Strategy::Click => RGBColor(230, 159, 0),
         Strategy::Track => RGBColor(0, 158, 115),
+        Strategy::TrackReacquire => RGBColor(213, 94, 0),
+        Strategy::TrackSelect => RGBColor(204, 121, 167),
     }
 }
 

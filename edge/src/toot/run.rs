@@ -223,7 +223,7 @@ impl Benchmark {
             .strategy
             .tracks()
             .then(|| MedianFlow::new(MedianFlowParams::default()));
-        let mut engine = Engine::new(segmenter, tracker, trainer);
+        let mut engine = Engine::with_extensions(segmenter, tracker, trainer, self.strategy.extensions());
         let mut rows = Vec::with_capacity(train.frames.len() + 1);
         let before = Row {
             round: 0,

@@ -169,6 +169,24 @@ fn track_clicks_as_the_contracts_scripted_user_and_trains_on_held_frames() {
 }
 
 #[test]
+fn our_strategies_keep_the_bookkeeping_and_select_only_drops_rounds() {
+    let seq = rendered();
+    let track = run(&seq, &bench(Strategy::Track, 1));
+    let select = run(&seq, &bench(Strategy::TrackSelect, 1));
+    let reacquire = run(&seq, &bench(Strategy::TrackReacquire, 1));
+    for out in [&select, &reacquire] {
+        check_timeline(&out.runs[0], 3);
+        let clicked = frames(&out.runs[0], |r| r.u);
+        assert!(clicked.iter().all(|&f| seq.truth(f - 1).is_some()), "{clicked:?}");
+    }
+    // Skipping rounds changes nothing the tracker or the user sees.
+    let (t, s) = (&track.runs[0], &select.runs[0]);
+    assert_eq!(frames(s, |r| r.u), frames(t, |r| r.u));
+    let trained = frames(t, |r| r.trained);
+    assert!(frames(s, |r| r.trained).iter().all(|f| trained.contains(f)));
+}
+
+#[test]
 fn bad_requests_are_refused() {
     let seq = rendered();
     let tiny = Trainer::new(SsdConfig::Tiny, &Device::Cpu, AdamParams::default(), 0).unwrap();

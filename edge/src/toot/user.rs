@@ -6,10 +6,11 @@
 //! click at its centre otherwise). Without a tracker the engine always
 //! waits, so `bbox` and `click` annotate every target frame. With one, the
 //! user watches the tracker: a tracked box with IoU below
-//! [`LOST_BELOW_IOU`] with the ground truth makes the user stop it, and the
-//! next target frame gets a click. That frame's round has already run on
-//! the wrong box, as it would in flight, where the user sees the error only
-//! after the frame went by.
+//! [`LOST_BELOW_IOU`] with the ground truth, or any tracked box on a frame
+//! without the target, makes the user stop it, and the next target frame
+//! gets a click. That frame's round has already run on the wrong box, as it
+//! would in flight, where the user sees the error only after the frame went
+//! by.
 
 use super::Strategy;
 use crate::engine::{Annotation, ClickSegmenter, Engine, EngineError, RoundRunner, State, Step};
@@ -40,7 +41,7 @@ pub fn feed<S: ClickSegmenter, T: Tracker, R: RoundRunner>(
         (State::Waiting, Some(target)) => {
             let annotation = match strategy {
                 Strategy::Bbox => Annotation::Box(target),
-                Strategy::Click | Strategy::Track => {
+                Strategy::Click | Strategy::Track | Strategy::TrackReacquire | Strategy::TrackSelect => {
                     let (x, y) = target.center();
                     Annotation::Click { x, y }
                 }
@@ -52,8 +53,8 @@ pub fn feed<S: ClickSegmenter, T: Tracker, R: RoundRunner>(
         }
         _ => {
             let step = engine.advance(frame)?;
-            if let (Some(Ok(tracked)), Some(target)) = (step.tracker, truth) {
-                if tracked.iou(&target) < LOST_BELOW_IOU {
+            if let Some(Ok(tracked)) = step.tracker {
+                if truth.is_none_or(|target| tracked.iou(&target) < LOST_BELOW_IOU) {
                     engine.stop_tracking();
                 }
             }

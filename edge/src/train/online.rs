@@ -183,6 +183,12 @@ impl Trainer {
         Ok(loss)
     }
 
+    /// A detector on the trainer's own variables: it sees every later round
+    /// (nothing is copied; use [`Trainer::snapshot`] for a fixed model).
+    pub fn live_detector(&self) -> Detector {
+        Detector::new(self.ssd.clone(), self.device.clone())
+    }
+
     /// An inference copy of the current weights, unaffected by later steps.
     pub fn snapshot(&self) -> Result<Detector> {
         Detector::from_tensors(self.config, self.weights()?, &self.device)

@@ -12,121 +12,23 @@
 //! Pointwise convolutions (1x1, stride 1, no padding) skip the unfolding:
 //! the image already is `cols`.
 
+use super::conv_op::{self, ConvKernel};
 use super::matmul::{matmul, matmul_unchecked, parallelism_for, MatRef};
-use super::{dims4, f32_slice, threads, KernelError};
+use super::{threads, KernelError};
 use crate::detect::ops::ConvGeometry;
-use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
+use candle_core::{Result, Tensor};
 use rayon::prelude::*;
 use std::ops::Range;
-
-const OP: &str = "conv2d";
 
 /// Bytes of unfolded input a band aims at: about half of a core's L2 cache,
 /// leaving room for the weights' packed panels.
 const BAND_BYTES: usize = 512 * 1024;
 
 /// Dense convolution `x (N, C, H, W)` by `w (O, C, k, k)` -> `(N, O, H', W')`,
-/// without bias, as a differentiable candle op (both gradients).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Conv2d(pub ConvGeometry);
-
-/// Applies [`Conv2d`] (any layout in; contiguous copies are made if needed).
+/// without bias, as a differentiable candle op (both gradients; any layout
+/// in, contiguous copies are made if needed).
 pub fn conv2d(x: &Tensor, w: &Tensor, geometry: ConvGeometry) -> Result<Tensor> {
-    x.contiguous()?.apply_op2(&w.contiguous()?, Conv2d(geometry))
-}
-
-impl CustomOp2 for Conv2d {
-    fn name(&self) -> &'static str {
-        OP
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let shape = ConvShape::new(dims4(OP, "input", l1)?, dims4(OP, "weight", l2)?, self.0)?;
-        let (x, w) = (f32_slice(OP, "input", s1, l1)?, f32_slice(OP, "weight", s2, l2)?);
-        let mut y = vec![0.0; shape.output_dims().iter().product()];
-        shape.forward(x, w, &mut y);
-        Ok((CpuStorage::F32(y), Shape::from_dims(&shape.output_dims())))
-    }
-
-    fn bwd(
-        &self,
-        x: &Tensor,
-        w: &Tensor,
-        _y: &Tensor,
-        dy: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let dy = dy.contiguous()?;
-        // The network's input image needs no gradient: skip the first layer's col2im.
-        let dx = x
-            .track_op()
-            .then(|| dy.apply_op2_no_bwd(w, &InputGrad(self.0, x.dims4()?.into())))
-            .transpose()?;
-        let dw = w
-            .track_op()
-            .then(|| x.apply_op2_no_bwd(&dy, &WeightGrad(self.0, w.dims4()?.into())))
-            .transpose()?;
-        Ok((dx, dw))
-    }
-}
-
-/// `(dy, w) -> dx` for an input of the given dimensions.
-struct InputGrad(ConvGeometry, [usize; 4]);
-
-impl CustomOp2 for InputGrad {
-    fn name(&self) -> &'static str {
-        "conv2d-input-grad"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let shape = ConvShape::new(self.1, dims4(OP, "weight", l2)?, self.0)?;
-        shape.check_output(l1)?;
-        let (dy, w) = (
-            f32_slice(OP, "output gradient", s1, l1)?,
-            f32_slice(OP, "weight", s2, l2)?,
-        );
-        let mut dx = vec![0.0; self.1.iter().product()];
-        shape.input_grad(dy, w, &mut dx);
-        Ok((CpuStorage::F32(dx), Shape::from_dims(&self.1)))
-    }
-}
-
-/// `(x, dy) -> dw` for weights of the given dimensions.
-struct WeightGrad(ConvGeometry, [usize; 4]);
-
-impl CustomOp2 for WeightGrad {
-    fn name(&self) -> &'static str {
-        "conv2d-weight-grad"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let shape = ConvShape::new(dims4(OP, "input", l1)?, self.1, self.0)?;
-        shape.check_output(l2)?;
-        let (x, dy) = (
-            f32_slice(OP, "input", s1, l1)?,
-            f32_slice(OP, "output gradient", s2, l2)?,
-        );
-        let mut dw = vec![0.0; self.1.iter().product()];
-        shape.weight_grad(x, dy, &mut dw);
-        Ok((CpuStorage::F32(dw), Shape::from_dims(&self.1)))
-    }
+    conv_op::apply::<ConvShape>(x, w, geometry)
 }
 
 /// The sizes of one convolution, and its loops.
@@ -143,64 +45,6 @@ pub(super) struct ConvShape {
 }
 
 impl ConvShape {
-    /// The convolution of an input of dimensions `x` by weights `w`.
-    pub(super) fn new(
-        x: [usize; 4],
-        w: [usize; 4],
-        geometry: ConvGeometry,
-    ) -> std::result::Result<Self, KernelError> {
-        let [batch, channels, height, width] = x;
-        let k = geometry.kernel;
-        if w[1..] != [channels, k, k] {
-            return Err(KernelError::Shape {
-                op: OP,
-                operand: "weight",
-                got: w.to_vec(),
-                expected: format!("(out, {channels}, {k}, {k})"),
-            });
-        }
-        let reach = geometry.dilation * (k - 1) + 1;
-        if height + 2 * geometry.padding < reach
-            || width + 2 * geometry.padding < reach
-            || geometry.stride == 0
-        {
-            return Err(KernelError::Shape {
-                op: OP,
-                operand: "input",
-                got: x.to_vec(),
-                expected: format!("sides of at least {reach} with padding {}", geometry.padding),
-            });
-        }
-        Ok(Self {
-            batch,
-            channels,
-            height,
-            width,
-            out_channels: w[0],
-            out_height: geometry.output_size(height),
-            out_width: geometry.output_size(width),
-            geometry,
-        })
-    }
-
-    /// (N, O, H', W').
-    pub(super) fn output_dims(&self) -> [usize; 4] {
-        [self.batch, self.out_channels, self.out_height, self.out_width]
-    }
-
-    /// Checks that an output gradient has the output's dimensions.
-    fn check_output(&self, layout: &Layout) -> std::result::Result<(), KernelError> {
-        if layout.dims() == self.output_dims() {
-            return Ok(());
-        }
-        Err(KernelError::Shape {
-            op: OP,
-            operand: "output gradient",
-            got: layout.dims().to_vec(),
-            expected: format!("{:?}", self.output_dims()),
-        })
-    }
-
     pub(super) fn in_plane(&self) -> usize {
         self.height * self.width
     }
@@ -301,6 +145,51 @@ impl ConvShape {
             }
         });
         MatRef::new(cols, self.unfolded_rows(), pixels)
+    }
+}
+
+impl ConvKernel for ConvShape {
+    const OP: &'static str = "conv2d";
+
+    /// The convolution of an input of dimensions `x` by weights `w`.
+    fn new(x: [usize; 4], w: [usize; 4], geometry: ConvGeometry) -> std::result::Result<Self, KernelError> {
+        let [batch, channels, height, width] = x;
+        let k = geometry.kernel;
+        if w[1..] != [channels, k, k] {
+            return Err(KernelError::Shape {
+                op: Self::OP,
+                operand: "weight",
+                got: w.to_vec(),
+                expected: format!("(out, {channels}, {k}, {k})"),
+            });
+        }
+        let reach = geometry.dilation * (k - 1) + 1;
+        if height + 2 * geometry.padding < reach
+            || width + 2 * geometry.padding < reach
+            || geometry.stride == 0
+        {
+            return Err(KernelError::Shape {
+                op: Self::OP,
+                operand: "input",
+                got: x.to_vec(),
+                expected: format!("sides of at least {reach} with padding {}", geometry.padding),
+            });
+        }
+        Ok(Self {
+            batch,
+            channels,
+            height,
+            width,
+            out_channels: w[0],
+            out_height: geometry.output_size(height),
+            out_width: geometry.output_size(width),
+            geometry,
+        })
+    }
+
+    /// (N, O, H', W').
+    fn output_dims(&self) -> [usize; 4] {
+        [self.batch, self.out_channels, self.out_height, self.out_width]
     }
 
     /// `y = conv(x, w)`; tasks are (image, band) pairs.

@@ -6,164 +6,17 @@
 //! contiguous and vectorise.
 
 use super::conv2d::ConvShape;
-use super::{dims4, f32_slice, KernelError};
+use super::conv_op::{self, ConvKernel};
+use super::KernelError;
 use crate::detect::ops::ConvGeometry;
-use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
+use candle_core::{Result, Tensor};
 use rayon::prelude::*;
 
-const OP: &str = "depthwise_conv2d";
-
 /// Depthwise convolution `x (N, C, H, W)` by `w (C, 1, k, k)` ->
-/// `(N, C, H', W')`, without bias, as a differentiable candle op.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct DepthwiseConv2d(pub ConvGeometry);
-
-/// Applies [`DepthwiseConv2d`] (contiguous copies are made if needed).
+/// `(N, C, H', W')`, without bias, as a differentiable candle op
+/// (contiguous copies are made if needed).
 pub fn depthwise_conv2d(x: &Tensor, w: &Tensor, geometry: ConvGeometry) -> Result<Tensor> {
-    x.contiguous()?
-        .apply_op2(&w.contiguous()?, DepthwiseConv2d(geometry))
-}
-
-impl CustomOp2 for DepthwiseConv2d {
-    fn name(&self) -> &'static str {
-        OP
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let shape = DepthwiseShape::new(dims4(OP, "input", l1)?, dims4(OP, "weight", l2)?, self.0)?;
-        let (x, w) = (f32_slice(OP, "input", s1, l1)?, f32_slice(OP, "weight", s2, l2)?);
-        let mut y = vec![0.0; shape.output_dims().iter().product()];
-        let stride = self.0.stride;
-        y.par_chunks_mut(shape.plane.out_plane())
-            .zip(x.par_chunks(shape.plane.in_plane()))
-            .enumerate()
-            .for_each(|(i, (y, x))| {
-                let w = shape.filter(w, i);
-                shape
-                    .plane
-                    .for_each_run(shape.all_rows(), |tap, column, input, len| {
-                        let taps = x[input..].iter().step_by(stride);
-                        y[column..][..len]
-                            .iter_mut()
-                            .zip(taps)
-                            .for_each(|(y, x)| *y += w[tap] * x);
-                    });
-            });
-        Ok((CpuStorage::F32(y), Shape::from_dims(&shape.output_dims())))
-    }
-
-    fn bwd(
-        &self,
-        x: &Tensor,
-        w: &Tensor,
-        _y: &Tensor,
-        dy: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let dy = dy.contiguous()?;
-        let dx = x
-            .track_op()
-            .then(|| dy.apply_op2_no_bwd(w, &InputGrad(self.0, x.dims4()?.into())))
-            .transpose()?;
-        let dw = w
-            .track_op()
-            .then(|| x.apply_op2_no_bwd(&dy, &WeightGrad(self.0, w.dims4()?.into())))
-            .transpose()?;
-        Ok((dx, dw))
-    }
-}
-
-/// `(dy, w) -> dx` for an input of the given dimensions.
-struct InputGrad(ConvGeometry, [usize; 4]);
-
-impl CustomOp2 for InputGrad {
-    fn name(&self) -> &'static str {
-        "depthwise_conv2d-input-grad"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let shape = DepthwiseShape::new(self.1, dims4(OP, "weight", l2)?, self.0)?;
-        shape.check_output(l1)?;
-        let (dy, w) = (
-            f32_slice(OP, "output gradient", s1, l1)?,
-            f32_slice(OP, "weight", s2, l2)?,
-        );
-        let mut dx = vec![0.0; self.1.iter().product()];
-        let stride = self.0.stride;
-        dx.par_chunks_mut(shape.plane.in_plane())
-            .zip(dy.par_chunks(shape.plane.out_plane()))
-            .enumerate()
-            .for_each(|(i, (dx, dy))| {
-                let w = shape.filter(w, i);
-                shape
-                    .plane
-                    .for_each_run(shape.all_rows(), |tap, column, input, len| {
-                        let taps = dx[input..].iter_mut().step_by(stride);
-                        taps.zip(&dy[column..][..len])
-                            .for_each(|(dx, dy)| *dx += w[tap] * dy);
-                    });
-            });
-        Ok((CpuStorage::F32(dx), Shape::from_dims(&self.1)))
-    }
-}
-
-/// `(x, dy) -> dw` for weights of the given dimensions; one task per
-/// channel, summing its images in order.
-struct WeightGrad(ConvGeometry, [usize; 4]);
-
-impl CustomOp2 for WeightGrad {
-    fn name(&self) -> &'static str {
-        "depthwise_conv2d-weight-grad"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let shape = DepthwiseShape::new(dims4(OP, "input", l1)?, self.1, self.0)?;
-        shape.check_output(l2)?;
-        let (x, dy) = (
-            f32_slice(OP, "input", s1, l1)?,
-            f32_slice(OP, "output gradient", s2, l2)?,
-        );
-        let mut dw = vec![0.0; self.1.iter().product()];
-        let (stride, taps) = (self.0.stride, self.0.kernel * self.0.kernel);
-        let (in_plane, out_plane) = (shape.plane.in_plane(), shape.plane.out_plane());
-        dw.par_chunks_mut(taps).enumerate().for_each(|(c, dw)| {
-            for n in 0..shape.batch {
-                let plane = n * shape.channels + c;
-                let (x, dy) = (
-                    &x[plane * in_plane..][..in_plane],
-                    &dy[plane * out_plane..][..out_plane],
-                );
-                shape
-                    .plane
-                    .for_each_run(shape.all_rows(), |tap, column, input, len| {
-                        let xs = x[input..].iter().step_by(stride);
-                        dw[tap] += dy[column..][..len]
-                            .iter()
-                            .zip(xs)
-                            .map(|(dy, x)| dy * x)
-                            .sum::<f32>();
-                    });
-            }
-        });
-        Ok((CpuStorage::F32(dw), Shape::from_dims(&self.1)))
-    }
+    conv_op::apply::<DepthwiseShape>(x, w, geometry)
 }
 
 /// The sizes of one depthwise convolution: its batch and channels, and the
@@ -177,12 +30,27 @@ struct DepthwiseShape {
 }
 
 impl DepthwiseShape {
+    /// Every output row of a plane.
+    fn all_rows(&self) -> std::ops::Range<usize> {
+        0..self.plane.output_dims()[2]
+    }
+
+    /// The filter of plane `i` (planes run over images, then channels).
+    fn filter<'a>(&self, w: &'a [f32], i: usize) -> &'a [f32] {
+        let taps = self.geometry.kernel * self.geometry.kernel;
+        &w[i % self.channels * taps..][..taps]
+    }
+}
+
+impl ConvKernel for DepthwiseShape {
+    const OP: &'static str = "depthwise_conv2d";
+
     fn new(x: [usize; 4], w: [usize; 4], geometry: ConvGeometry) -> std::result::Result<Self, KernelError> {
         let [batch, channels, h, width] = x;
         let k = geometry.kernel;
         if w != [channels, 1, k, k] {
             return Err(KernelError::Shape {
-                op: OP,
+                op: Self::OP,
                 operand: "weight",
                 got: w.to_vec(),
                 expected: format!("({channels}, 1, {k}, {k})"),
@@ -201,27 +69,64 @@ impl DepthwiseShape {
         [self.batch, self.channels, h, w]
     }
 
-    fn check_output(&self, layout: &Layout) -> std::result::Result<(), KernelError> {
-        if layout.dims() == self.output_dims() {
-            return Ok(());
-        }
-        Err(KernelError::Shape {
-            op: OP,
-            operand: "output gradient",
-            got: layout.dims().to_vec(),
-            expected: format!("{:?}", self.output_dims()),
-        })
+    /// One task per (image, channel) plane.
+    fn forward(&self, x: &[f32], w: &[f32], y: &mut [f32]) {
+        let stride = self.geometry.stride;
+        y.par_chunks_mut(self.plane.out_plane())
+            .zip(x.par_chunks(self.plane.in_plane()))
+            .enumerate()
+            .for_each(|(i, (y, x))| {
+                let w = self.filter(w, i);
+                self.plane
+                    .for_each_run(self.all_rows(), |tap, column, input, len| {
+                        let taps = x[input..].iter().step_by(stride);
+                        y[column..][..len]
+                            .iter_mut()
+                            .zip(taps)
+                            .for_each(|(y, x)| *y += w[tap] * x);
+                    });
+            });
     }
 
-    /// Every output row of a plane.
-    fn all_rows(&self) -> std::ops::Range<usize> {
-        0..self.plane.output_dims()[2]
+    /// One task per (image, channel) plane.
+    fn input_grad(&self, dy: &[f32], w: &[f32], dx: &mut [f32]) {
+        let stride = self.geometry.stride;
+        dx.par_chunks_mut(self.plane.in_plane())
+            .zip(dy.par_chunks(self.plane.out_plane()))
+            .enumerate()
+            .for_each(|(i, (dx, dy))| {
+                let w = self.filter(w, i);
+                self.plane
+                    .for_each_run(self.all_rows(), |tap, column, input, len| {
+                        let taps = dx[input..].iter_mut().step_by(stride);
+                        taps.zip(&dy[column..][..len])
+                            .for_each(|(dx, dy)| *dx += w[tap] * dy);
+                    });
+            });
     }
 
-    /// The filter of plane `i` (planes run over images, then channels).
-    fn filter<'a>(&self, w: &'a [f32], i: usize) -> &'a [f32] {
-        let taps = self.geometry.kernel * self.geometry.kernel;
-        &w[i % self.channels * taps..][..taps]
+    /// One task per channel, summing its images in order.
+    fn weight_grad(&self, x: &[f32], dy: &[f32], dw: &mut [f32]) {
+        let (stride, taps) = (self.geometry.stride, self.geometry.kernel * self.geometry.kernel);
+        let (in_plane, out_plane) = (self.plane.in_plane(), self.plane.out_plane());
+        dw.par_chunks_mut(taps).enumerate().for_each(|(c, dw)| {
+            for n in 0..self.batch {
+                let plane = n * self.channels + c;
+                let (x, dy) = (
+                    &x[plane * in_plane..][..in_plane],
+                    &dy[plane * out_plane..][..out_plane],
+                );
+                self.plane
+                    .for_each_run(self.all_rows(), |tap, column, input, len| {
+                        let xs = x[input..].iter().step_by(stride);
+                        dw[tap] += dy[column..][..len]
+                            .iter()
+                            .zip(xs)
+                            .map(|(dy, x)| dy * x)
+                            .sum::<f32>();
+                    });
+            }
+        });
     }
 }
 

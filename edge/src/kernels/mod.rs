@@ -21,6 +21,7 @@
 pub mod adam;
 pub mod batch_norm;
 pub mod conv2d;
+mod conv_op;
 pub mod depthwise;
 mod matmul;
 pub mod max_pool;

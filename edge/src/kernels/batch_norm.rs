@@ -382,27 +382,22 @@ mod tests {
                 let (g, b) = bn.weight_and_bias().expect("affine");
                 vec![x.clone(), g.clone(), b.clone()]
             };
-            let (y, g) = gradients(&params(&ours_bn), &|t| {
-                let bn = BatchNorm::new(
+            // The layer's statistics with the scale and shift being differentiated.
+            let with = |bn: &BatchNorm, t: &[Tensor]| {
+                BatchNorm::new(
                     dims[1],
-                    ours_bn.running_mean().clone(),
-                    ours_bn.running_var().clone(),
+                    bn.running_mean().clone(),
+                    bn.running_var().clone(),
                     t[1].clone(),
                     t[2].clone(),
                     1e-5,
-                )?;
-                batch_norm(&t[0], &bn, train, relu)
+                )
+            };
+            let (y, g) = gradients(&params(&ours_bn), &|t| {
+                batch_norm(&t[0], &with(&ours_bn, t)?, train, relu)
             })?;
             let (y_ref, g_ref) = gradients(&params(&reference_bn), &|t| {
-                let bn = BatchNorm::new(
-                    dims[1],
-                    reference_bn.running_mean().clone(),
-                    reference_bn.running_var().clone(),
-                    t[1].clone(),
-                    t[2].clone(),
-                    1e-5,
-                )?;
-                reference(&t[0], &bn, train, relu)
+                reference(&t[0], &with(&reference_bn, t)?, train, relu)
             })?;
             let what = format!("{dims:?} train {train} relu {relu}");
             assert_close(&y, &y_ref, 1e-4, &format!("{what}: output"))?;

@@ -322,7 +322,7 @@ impl SharedOutput {
 
 #[cfg(test)]
 mod tests {
-    use super::super::testing::{assert_close, check_against_finite_differences, gradients, uniform};
+    use super::super::testing::{assert_same_op, check_against_finite_differences, uniform};
     use super::*;
 
     fn geometry(kernel: usize, stride: usize, padding: usize, dilation: usize) -> ConvGeometry {
@@ -364,21 +364,7 @@ mod tests {
                 uniform(&dims, i as u64)?,
                 uniform(&[out, dims[1], g.kernel, g.kernel], 50 + i as u64)?,
             ];
-            let (y, grads) = gradients(&inputs, &kernel(g))?;
-            let (y_ref, grads_ref) = gradients(&inputs, &reference(g))?;
-            assert_close(&y, &y_ref, 1e-5, &format!("case {i} output"))?;
-            assert_close(
-                &grads[0],
-                &grads_ref[0],
-                1e-5,
-                &format!("case {i} input gradient"),
-            )?;
-            assert_close(
-                &grads[1],
-                &grads_ref[1],
-                1e-5,
-                &format!("case {i} weight gradient"),
-            )?;
+            assert_same_op(&inputs, &kernel(g), &reference(g), 1e-5, &format!("case {i}"))?;
         }
         Ok(())
     }
@@ -404,11 +390,7 @@ mod tests {
         let shape = ConvShape::new([1, 40, 30, 64], [2, 40, 3, 3], g)?;
         assert!(shape.band_rows(1) < 30);
         let inputs = [uniform(&[1, 40, 30, 64], 1)?, uniform(&[2, 40, 3, 3], 2)?];
-        let (y, grads) = gradients(&inputs, &kernel(g))?;
-        let (y_ref, grads_ref) = gradients(&inputs, &reference(g))?;
-        assert_close(&y, &y_ref, 1e-4, "output")?;
-        assert_close(&grads[0], &grads_ref[0], 1e-4, "input gradient")?;
-        assert_close(&grads[1], &grads_ref[1], 1e-4, "weight gradient")
+        assert_same_op(&inputs, &kernel(g), &reference(g), 1e-4, "banded")
     }
 
     #[test]

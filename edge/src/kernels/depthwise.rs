@@ -132,7 +132,7 @@ impl ConvKernel for DepthwiseShape {
 
 #[cfg(test)]
 mod tests {
-    use super::super::testing::{assert_close, check_against_finite_differences, gradients, uniform};
+    use super::super::testing::{assert_same_op, check_against_finite_differences, uniform};
     use super::*;
 
     #[test]
@@ -156,21 +156,7 @@ mod tests {
             ];
             let ours = |t: &[Tensor]| depthwise_conv2d(&t[0], &t[1], g);
             let reference = |t: &[Tensor]| t[0].conv2d(&t[1], g.padding, g.stride, g.dilation, dims[1]);
-            let (y, grads) = gradients(&inputs, &ours)?;
-            let (y_ref, grads_ref) = gradients(&inputs, &reference)?;
-            assert_close(&y, &y_ref, 1e-5, &format!("case {i} output"))?;
-            assert_close(
-                &grads[0],
-                &grads_ref[0],
-                1e-5,
-                &format!("case {i} input gradient"),
-            )?;
-            assert_close(
-                &grads[1],
-                &grads_ref[1],
-                1e-5,
-                &format!("case {i} weight gradient"),
-            )?;
+            assert_same_op(&inputs, &ours, &reference, 1e-5, &format!("case {i}"))?;
             check_against_finite_differences(&inputs, 1e-2, &ours)?;
         }
         // Where candle's input gradient has the wrong width: 9 x 8, stride 2.

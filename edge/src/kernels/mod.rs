@@ -173,6 +173,24 @@ mod testing {
         Ok((y, g))
     }
 
+    /// Asserts that `ours` and `reference` give the same output and the same
+    /// gradient for every input, within `tol` ([`assert_close`]).
+    pub fn assert_same_op(
+        inputs: &[Tensor],
+        ours: &dyn Fn(&[Tensor]) -> Result<Tensor>,
+        reference: &dyn Fn(&[Tensor]) -> Result<Tensor>,
+        tol: f32,
+        what: &str,
+    ) -> Result<()> {
+        let (y, grads) = gradients(inputs, ours)?;
+        let (y_ref, grads_ref) = gradients(inputs, reference)?;
+        assert_close(&y, &y_ref, tol, &format!("{what}: output"))?;
+        for (k, (g, g_ref)) in grads.iter().zip(&grads_ref).enumerate() {
+            assert_close(g, g_ref, tol, &format!("{what}: gradient of input {k}"))?;
+        }
+        Ok(())
+    }
+
     /// Checks [`gradients`] against central differences at a dozen
     /// elements of each input. `f` must be smooth within `eps` of the
     /// inputs (for max-pool: window values further apart than `2 eps`).

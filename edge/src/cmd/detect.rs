@@ -6,7 +6,6 @@ use clickbait_edge::detect;
 use clickbait_edge::metrics::detections::{write_detections, Detection};
 use clickbait_edge::sequence::Sequence;
 use clickbait_edge::train::checkpoint;
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 
 /// Arguments of `detect`.
@@ -36,9 +35,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let weights = super::detector_weights(args.weights)?;
     let detector = checkpoint::load_detector(&weights, &device)
         .with_context(|| format!("loading weights {}", weights.display()))?;
-    let bar = ProgressBar::new(seq.len() as u64).with_style(ProgressStyle::with_template(
+    let bar = super::progress::bar(
+        seq.len() as u64,
         "detect {bar:40} {pos}/{len} frames, {per_sec}, eta {eta}",
-    )?);
+    )?;
     let mut detections = Vec::new();
     for index in 0..seq.len() {
         let frame = seq.frame(index)?;

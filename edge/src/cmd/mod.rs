@@ -6,6 +6,7 @@ pub mod detect;
 pub mod inspect;
 pub mod pretrain;
 pub mod pretrain_segmenter;
+pub mod progress;
 pub mod scenario;
 pub mod segment;
 pub mod toot;
@@ -16,6 +17,16 @@ pub mod track;
 pub fn print_json(value: &serde_json::Value) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string(value)?);
     Ok(())
+}
+
+/// Creates the folder `file` is to be written in, if missing.
+pub fn create_parent(file: &std::path::Path) -> anyhow::Result<()> {
+    match file.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => {
+            std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("creating {}: {e}", dir.display()))
+        }
+        _ => Ok(()),
+    }
 }
 
 /// The light detector's weights shipped with the repository.

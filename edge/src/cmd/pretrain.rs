@@ -9,7 +9,6 @@ use clickbait_edge::detect::{self, SsdConfig};
 use clickbait_edge::train::pretrain::PretrainData;
 use clickbait_edge::train::voc::VocSet;
 use clickbait_edge::train::{checkpoint, AdamParams, Trainer};
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 
 /// Arguments of `pretrain`.
@@ -84,6 +83,7 @@ fn detector(args: DetectorArgs) -> anyhow::Result<()> {
     let config = SsdConfig::from_name(&args.model)
         .ok_or_else(|| anyhow::anyhow!("unknown model {:?} (ssd-light or ssd300-vgg16)", args.model))?;
     let device = detect::device(&args.device)?;
+    super::create_parent(&args.out)?;
     let params = AdamParams {
         lr: args.lr,
         ..AdamParams::default()
@@ -121,11 +121,11 @@ fn detector(args: DetectorArgs) -> anyhow::Result<()> {
         args.steps, args.batch, args.lr, args.scene_size, args.seed
     );
     let start = trainer.adam().steps();
-    let bar = ProgressBar::new(args.steps)
-        .with_position(start)
-        .with_style(ProgressStyle::with_template(
-            "pretrain {bar:40} {pos}/{len} steps, loss {msg}, {per_sec}, eta {eta}",
-        )?);
+    let bar = super::progress::bar(
+        args.steps,
+        "pretrain {bar:40} {pos}/{len} steps, loss {msg}, {per_sec}, eta {eta}",
+    )?
+    .with_position(start);
     // Loss averaged over recent steps: single batches are noisy.
     let mut smoothed = None;
     for step in start..args.steps {

@@ -6,7 +6,6 @@
 use anyhow::Context;
 use clickbait_edge::detect;
 use clickbait_edge::segment::pretrain::Pretrainer;
-use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -42,6 +41,7 @@ pub struct Args {
 /// Trains to `--steps` and prints where the weights went.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let device = detect::device(&args.device)?;
+    super::create_parent(&args.out)?;
     let source = format!(
         "clickbait-edge pretrain segmenter --steps {} --batch {} --seed {}",
         args.steps, args.batch, args.seed
@@ -52,14 +52,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         Pretrainer::new(&device, args.seed)?
     };
-    let bar = ProgressBar::new(args.steps)
-        .with_position(trainer.steps())
-        .with_style(
-            ProgressStyle::with_template(
-                "segmenter [{bar:40}] {pos}/{len} steps, loss {msg}, {per_sec}, eta {eta}",
-            )?
-            .progress_chars("=> "),
-        );
+    let bar = super::progress::bar(
+        args.steps,
+        "segmenter [{bar:40}] {pos}/{len} steps, loss {msg}, {per_sec}, eta {eta}",
+    )?
+    .with_position(trainer.steps());
     // Mean loss since the last checkpoint: single batches are noisy.
     let (mut sum, mut count, mut last) = (0f64, 0u64, None);
     while trainer.steps() < args.steps {

@@ -13,7 +13,6 @@ use clickbait_edge::scenario::objects::{render_object_scene, ObjectKind};
 use clickbait_edge::scenario::preview::{contact_sheet, evenly_spaced, Tile, TRUTH};
 use clickbait_edge::scenario::{Phase, RenderedFrame, Scenario, ScenarioName, ScenarioSpec, DEFAULT_SEED};
 use image::Rgb;
-use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -133,11 +132,10 @@ fn render(spec: ScenarioSpec, dir: &Path, preview: bool, quiet_text: bool) -> an
     let label = format!("{}-{}", spec.name.as_str(), spec.phase.as_str());
     let scenario = Scenario::new(spec).with_context(|| format!("preparing {label}"))?;
     let world_seconds = start.elapsed().as_secs_f64();
-    let bar = ProgressBar::new(spec.frames as u64).with_style(
-        ProgressStyle::with_template("{msg:>20} [{bar:40}] {pos}/{len} frames, {per_sec}, eta {eta}")
-            .expect("valid progress template")
-            .progress_chars("=> "),
-    );
+    let bar = super::progress::bar(
+        spec.frames as u64,
+        "{msg:>20} [{bar:40}] {pos}/{len} frames, {per_sec}, eta {eta}",
+    )?;
     bar.set_message(label.clone());
     let picks = if preview {
         evenly_spaced(spec.frames, 16)
@@ -234,7 +232,7 @@ fn objects(args: &Args) -> anyhow::Result<Value> {
     }
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let start = Instant::now();
-    let bar = ProgressBar::new(scenes as u64);
+    let bar = super::progress::bar(scenes as u64, "objects [{bar:40}] {pos}/{len} scenes, eta {eta}")?;
     let results: Vec<(Tile, usize)> = {
         use rayon::prelude::*;
         (0..scenes)

@@ -236,8 +236,7 @@ impl RunArgs {
 
 /// A progress bar over `rows` timeline rows.
 pub fn progress_bar(rows: usize) -> anyhow::Result<ProgressBar> {
-    let style = indicatif::ProgressStyle::with_template("toot {bar:40} {pos}/{len} frames {msg}, eta {eta}")?;
-    Ok(ProgressBar::new(rows as u64).with_style(style))
+    super::progress::bar(rows as u64, "toot {bar:40} {pos}/{len} frames {msg}, eta {eta}")
 }
 
 /// `count` indices evenly spaced over `range` (all of it when shorter).

@@ -1,0 +1,80 @@
+//! Progress bars for long commands: drawn on a terminal; elsewhere (a log
+//! file under `nohup`, CI) the bar's line is printed plainly at most every
+//! [`LOG_EVERY`], so that a long run still says how far it is.
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle, TermLike};
+use std::io::{IsTerminal, Write};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// How often a bar is printed when stderr is not a terminal.
+pub const LOG_EVERY: Duration = Duration::from_secs(30);
+
+/// A bar of `len` steps drawn with `template` (indicatif's syntax) on stderr.
+pub fn bar(len: u64, template: &str) -> anyhow::Result<ProgressBar> {
+    let bar = ProgressBar::new(len).with_style(ProgressStyle::with_template(template)?);
+    if !std::io::stderr().is_terminal() {
+        bar.set_draw_target(ProgressDrawTarget::term_like_with_hz(
+            Box::new(LogLines::default()),
+            1,
+        ));
+    }
+    Ok(bar)
+}
+
+/// A "terminal" that prints the bar's text as whole lines, at most every
+/// [`LOG_EVERY`], and ignores cursor movements.
+#[derive(Debug, Default)]
+struct LogLines {
+    last: Mutex<Option<Instant>>,
+}
+
+impl LogLines {
+    fn print(&self, line: &str) -> std::io::Result<()> {
+        let mut last = self.last.lock().expect("progress log lock poisoned");
+        let line = line.trim();
+        if line.is_empty() || last.is_some_and(|t| t.elapsed() < LOG_EVERY) {
+            return Ok(());
+        }
+        *last = Some(Instant::now());
+        writeln!(std::io::stderr(), "{line}")
+    }
+}
+
+impl TermLike for LogLines {
+    fn width(&self) -> u16 {
+        100
+    }
+
+    fn move_cursor_up(&self, _: usize) -> std::io::Result<()> {
+        Ok(())
+    }
+
+    fn move_cursor_down(&self, _: usize) -> std::io::Result<()> {
+        Ok(())
+    }
+
+    fn move_cursor_right(&self, _: usize) -> std::io::Result<()> {
+        Ok(())
+    }
+
+    fn move_cursor_left(&self, _: usize) -> std::io::Result<()> {
+        Ok(())
+    }
+
+    fn write_line(&self, s: &str) -> std::io::Result<()> {
+        self.print(s)
+    }
+
+    fn write_str(&self, s: &str) -> std::io::Result<()> {
+        self.print(s)
+    }
+
+    fn clear_line(&self) -> std::io::Result<()> {
+        Ok(())
+    }
+
+    fn flush(&self) -> std::io::Result<()> {
+        std::io::stderr().flush()
+    }
+}

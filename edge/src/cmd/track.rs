@@ -35,6 +35,11 @@ pub struct Args {
     /// Device of the segmenter: cpu or cuda.
     #[arg(long, default_value = "cpu")]
     device: String,
+    /// Also write one CSV line per frame (`frame,clicked,x,y,w,h,failure,iou`;
+    /// frame 1-based; the box is the tracker's, empty when it failed or did
+    /// not run; iou on scored frames) to this file.
+    #[arg(long)]
+    records: Option<PathBuf>,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
@@ -123,12 +128,33 @@ fn replay_with_clicks(args: &Args, seq: &Sequence, tracker: &mut MedianFlow) -> 
     }
 }
 
+/// The replay's per-frame records as CSV (see `--records`).
+fn records_csv(run: &Replay) -> String {
+    let mut csv = String::from("frame,clicked,x,y,w,h,failure,iou\n");
+    for r in &run.records {
+        let (bbox, failure) = match &r.tracker {
+            Some(Ok(b)) => (
+                format!("{:.2},{:.2},{:.2},{:.2}", b.x, b.y, b.w, b.h),
+                String::new(),
+            ),
+            Some(Err(f)) => (",,,".into(), format!("\"{f}\"")),
+            None => (",,,".into(), String::new()),
+        };
+        let iou = r.iou.map_or(String::new(), |v| format!("{v:.4}"));
+        csv += &format!("{},{},{bbox},{failure},{iou}\n", r.frame + 1, u8::from(r.clicked));
+    }
+    csv
+}
+
 /// Replays the folder and prints the contract's figures.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let seq = Sequence::open(&args.seq)
         .with_context(|| format!("reading sequence folder {}", args.seq.display()))?;
     let mut tracker = MedianFlow::new(args.tuning.params());
     let run = replay_with_clicks(&args, &seq, &mut tracker)?;
+    if let Some(path) = &args.records {
+        std::fs::write(path, records_csv(&run)).with_context(|| format!("writing {}", path.display()))?;
+    }
     let summary = json!({
         "frames": seq.len(),
         "target_frames": run.target_frames,

@@ -8,7 +8,7 @@ use clickbait_edge::sequence::SequenceWriter;
 use clickbait_edge::toot::plot;
 use clickbait_edge::train::{checkpoint, AdamParams, Trainer};
 use image::{Rgb, RgbImage};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 const FRAMES: usize = 10;
@@ -34,8 +34,8 @@ fn write_sequence(dir: &Path) {
     writer.finish(&truth, None).unwrap();
 }
 
-#[test]
-fn toot_prints_the_contracts_summary_and_writes_rounds_and_model() {
+/// A folder with the sequence (`seq`) and an untrained tiny detector.
+fn setup() -> (tempfile::TempDir, PathBuf, PathBuf) {
     let dir = tempfile::tempdir().unwrap();
     let seq = dir.path().join("seq");
     write_sequence(&seq);
@@ -48,6 +48,12 @@ fn toot_prints_the_contracts_summary_and_writes_rounds_and_model() {
     )
     .unwrap();
     checkpoint::save(&trainer, &weights, "untrained, for the test", false).unwrap();
+    (dir, seq, weights)
+}
+
+#[test]
+fn toot_prints_the_contracts_summary_and_writes_rounds_and_model() {
+    let (dir, seq, weights) = setup();
     let out = dir.path().join("out");
 
     let run = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
@@ -136,18 +142,7 @@ fn toot_prints_the_contracts_summary_and_writes_rounds_and_model() {
 
 #[test]
 fn toot_compare_sets_p_f_to_the_lowest_p_max_and_writes_the_table() {
-    let dir = tempfile::tempdir().unwrap();
-    let seq = dir.path().join("seq");
-    write_sequence(&seq);
-    let weights = dir.path().join("tiny.safetensors");
-    let trainer = Trainer::new(
-        SsdConfig::Tiny,
-        &candle_core::Device::Cpu,
-        AdamParams::default(),
-        0,
-    )
-    .unwrap();
-    checkpoint::save(&trainer, &weights, "untrained, for the test", false).unwrap();
+    let (dir, seq, weights) = setup();
     let out = dir.path().join("out");
 
     let run = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))

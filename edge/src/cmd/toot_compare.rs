@@ -89,7 +89,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .iter()
             .map(|(strategy, outcome)| (*strategy, args.run.runs(), &outcome.mean))
             .collect();
-        comparisons.push(compare(name, &results)?);
+        let mut comparison = compare(name, &results)?;
+        for (summary, (_, outcome)) in comparison.strategies.iter_mut().zip(&outcomes) {
+            summary.engine = outcome.summary.engine;
+        }
+        comparisons.push(comparison);
         let series: Vec<_> = results
             .iter()
             .map(|&(strategy, _, mean)| (strategy, mean))

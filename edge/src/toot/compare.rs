@@ -47,15 +47,15 @@ pub fn compare(scenario: &str, results: &[(Strategy, usize, &Timeline)]) -> Resu
 /// The comparisons as a Markdown table, one row per scenario and strategy.
 pub fn markdown(comparisons: &[Comparison]) -> String {
     let mut text = String::from(
-        "| scenario | strategy | runs | P_0 | P_max | P_f | rounds | clicks | clicks to P_f | mean ITB to P_f |\n\
-         |---|---|---|---|---|---|---|---|---|---|\n",
+        "| scenario | strategy | runs | P_0 | P_max | P_f | rounds | clicks | clicks to P_f | mean ITB to P_f | re-acquired, skipped |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let or_dash = |v: Option<String>| v.unwrap_or_else(|| "-".into());
     for c in comparisons {
         for s in &c.strategies {
             writeln!(
                 text,
-                "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {} | {} | {} | {} | {:.0}, {:.0} |",
                 c.scenario,
                 s.strategy.name(),
                 s.runs,
@@ -66,6 +66,8 @@ pub fn markdown(comparisons: &[Comparison]) -> String {
                 s.clicks_total,
                 or_dash(s.clicks_to_p_f.map(|n| n.to_string())),
                 or_dash(s.mean_itb.map(|m| format!("{m:.2e}"))),
+                s.engine.reacquired,
+                s.engine.skipped,
             )
             .expect("writing to a String");
         }
@@ -114,7 +116,7 @@ mod tests {
         assert!(lines[0].starts_with("| scenario | strategy |"));
         assert_eq!(
             lines[3],
-            "| toy | track | 5 | 0.100 | 0.500 | 0.500 | 2 | 1 | 1 | 4.00e-1 |"
+            "| toy | track | 5 | 0.100 | 0.500 | 0.500 | 2 | 1 | 1 | 4.00e-1 | 0, 0 |"
         );
         assert!(compare("none", &[]).is_err());
     }

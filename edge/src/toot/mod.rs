@@ -19,7 +19,7 @@ pub mod testset;
 pub mod user;
 
 pub use rounds::{Row, Timeline};
-pub use run::{Benchmark, Outcome, StartingWeights, Summary, TrainPhase};
+pub use run::{Benchmark, EngineTotals, Outcome, StartingWeights, Summary, TrainPhase};
 pub use testset::TestSet;
 
 use crate::engine::{EngineError, Extensions, Reacquire, SkipKnown};

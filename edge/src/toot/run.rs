@@ -9,7 +9,7 @@ use super::rounds::{self, Row, Timeline};
 use super::user::feed;
 use super::{Strategy, TestSet, TootError};
 use crate::detect::{Detector, SsdConfig};
-use crate::engine::{ClickSegmenter, Engine};
+use crate::engine::{ClickSegmenter, Counters, Engine};
 use crate::sequence::Sequence;
 use crate::track::{MedianFlow, MedianFlowParams};
 use crate::train::{AdamParams, Trainer};
@@ -103,6 +103,30 @@ pub struct Summary {
     /// Mean ITB over rounds `1..=f` (the whole run without `P_f`; null when
     /// `P_f` is never reached or no interaction precedes it).
     pub mean_itb: Option<f64>,
+    /// What our strategies' extensions did, per run on average (zero for
+    /// the paper's strategies).
+    pub engine: EngineTotals,
+}
+
+/// The engine's extension counters of a benchmark, means over its runs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct EngineTotals {
+    /// Tracker failures recovered from the detector without a click.
+    pub reacquired: f64,
+    /// Rounds skipped because the detector already found the target.
+    pub skipped: f64,
+}
+
+impl EngineTotals {
+    /// The means of `runs`' counters.
+    pub fn of(runs: &[Counters]) -> Self {
+        let mean =
+            |f: fn(&Counters) -> u64| runs.iter().map(f).sum::<u64>() as f64 / runs.len().max(1) as f64;
+        Self {
+            reacquired: mean(|c| c.reacquired),
+            skipped: mean(|c| c.skipped),
+        }
+    }
 }
 
 impl Summary {
@@ -125,6 +149,7 @@ impl Summary {
             clicks_total: mean.iter().filter(|r| r.u).count(),
             clicks_to_p_f: f.flatten().map(|f| curve.clicks_until(f)),
             mean_itb: window_end.and_then(|end| curve.mean_itb(1, end)),
+            engine: EngineTotals::default(),
         })
     }
 }
@@ -135,6 +160,8 @@ pub struct Outcome {
     pub runs: Vec<Timeline>,
     /// Their mean.
     pub mean: Timeline,
+    /// Each run's engine counters.
+    pub counters: Vec<Counters>,
     /// The figures.
     pub summary: Summary,
     /// Run 1's trainer after its last round.
@@ -173,19 +200,26 @@ impl Benchmark {
             p0,
         };
         let mut runs = Vec::with_capacity(self.runs);
+        let mut counters = Vec::with_capacity(self.runs);
         let mut first_model = None;
         for run in 1..=self.runs {
             let seed = self.seed + run as u64 - 1;
             let trainer = start.trainer(seed).map_err(detector_error(run, 0))?;
-            let (timeline, trainer) = self.one_run(run, trainer, &phases, &mut on_row)?;
+            let (timeline, engine) = self.one_run(run, trainer, &phases, &mut on_row)?;
             runs.push(timeline);
-            first_model.get_or_insert(trainer);
+            counters.push(engine.counters());
+            first_model.get_or_insert(engine.into_runner());
         }
         let mean = rounds::mean(&runs)?;
+        let summary = Summary {
+            engine: EngineTotals::of(&counters),
+            ..Summary::of(self.strategy, self.runs, self.p_f, &mean)?
+        };
         Ok(Outcome {
-            summary: Summary::of(self.strategy, self.runs, self.p_f, &mean)?,
+            summary,
             runs,
             mean,
+            counters,
             first_model: first_model.expect("at least one run"),
         })
     }
@@ -205,14 +239,14 @@ impl Benchmark {
         Err(TootError::Invalid(problem.into()))
     }
 
-    /// One run from `trainer`: its timeline and the trainer after it.
-    fn one_run<S: ClickSegmenter>(
+    /// One run from `trainer`: its timeline and the engine after it.
+    fn one_run<'a, S: ClickSegmenter>(
         &self,
         run: usize,
         trainer: Trainer,
-        phases: &Phases<S>,
+        phases: &Phases<'a, S>,
         on_row: &mut impl FnMut(usize, &Row),
-    ) -> Result<(Timeline, Trainer), TootError> {
+    ) -> Result<(Timeline, Engine<&'a S, MedianFlow, Trainer>), TootError> {
         let Phases {
             segmenter,
             train,
@@ -264,6 +298,6 @@ impl Benchmark {
             on_row(run, &row);
             rows.push(row);
         }
-        Ok((rows, engine.into_runner()))
+        Ok((rows, engine))
     }
 }

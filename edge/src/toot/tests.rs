@@ -297,9 +297,10 @@ fn the_summary_counts_clicks_to_p_f_and_the_itb_up_to_it() {
         "clicks_total",
         "clicks_to_p_f",
         "mean_itb",
+        "engine", // ours, beyond the contract's
     ];
     expected.sort();
-    assert_eq!(keys, expected, "the contract's keys");
+    assert_eq!(keys, expected, "the contract's keys and ours");
     assert_eq!(json["strategy"], "track");
 }
 

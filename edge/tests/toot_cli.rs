@@ -85,6 +85,7 @@ fn toot_prints_the_contracts_summary_and_writes_rounds_and_model() {
         [
             "clicks_to_p_f",
             "clicks_total",
+            "engine", // ours, beyond the contract's
             "mean_itb",
             "p0",
             "p_f",
@@ -173,21 +174,30 @@ fn toot_compare_sets_p_f_to_the_lowest_p_max_and_writes_the_table() {
         .iter()
         .map(|s| s["strategy"].as_str().unwrap())
         .collect();
-    assert_eq!(names, ["bbox", "click", "track"]);
+    assert_eq!(
+        names,
+        ["bbox", "click", "track", "track+reacquire", "track+select"]
+    );
+    let paper = &strategies[..3];
     let p_f = scenario["p_f"].as_f64().unwrap();
-    let lowest = strategies
+    let lowest = paper
         .iter()
         .map(|s| s["p_max"].as_f64().unwrap())
         .fold(f64::INFINITY, f64::min);
-    assert_eq!(p_f, lowest);
+    assert_eq!(p_f, lowest, "P_f is the lowest P_max of the paper's strategies");
+    for s in paper {
+        assert!(
+            s["clicks_to_p_f"].is_u64(),
+            "every paper strategy reaches P_f: {s}"
+        );
+    }
     for s in strategies {
         assert_eq!(s["p_f"].as_f64(), Some(p_f));
-        assert!(s["clicks_to_p_f"].is_u64(), "every strategy reaches P_f: {s}");
         let dir = out.join("seq").join(s["strategy"].as_str().unwrap());
         assert!(dir.join("rounds.csv").is_file() && dir.join("model.safetensors").is_file());
     }
     let table = std::fs::read_to_string(out.join("table.md")).unwrap();
-    assert_eq!(table.lines().count(), 2 + 3);
+    assert_eq!(table.lines().count(), 2 + 5);
     let saved: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("table.json")).unwrap()).unwrap();
     assert_eq!(saved, json);

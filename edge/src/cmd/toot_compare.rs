@@ -14,6 +14,8 @@ use clickbait_edge::toot::{plot, Strategy};
 use image::RgbImage;
 use serde_json::json;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 /// Arguments of `toot-compare`.
 #[derive(clap::Args)]
@@ -30,6 +32,11 @@ pub struct Args {
     /// (bbox, click, track) set `P_f` when any of them runs.
     #[arg(long, value_delimiter = ',', value_parser = strategy_parser(), default_values_t = Strategy::ALL)]
     strategies: Vec<Strategy>,
+    /// Benchmarks run at once; one per core by default (a round alternates
+    /// between serial work and the parallel kernels, so one benchmark keeps
+    /// about one core busy).
+    #[arg(long, default_value_t = std::thread::available_parallelism().map_or(1, |n| n.get()))]
+    jobs: usize,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -76,15 +83,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let rows: usize = prepared.iter().map(|(train, _)| train.frames.len() + 1).sum();
     let bar = progress_bar(rows * args.run.runs() * args.strategies.len())?;
     let began = std::time::Instant::now();
+    let jobs: Vec<(usize, Strategy)> = (0..scenarios.len())
+        .flat_map(|s| args.strategies.iter().map(move |&strategy| (s, strategy)))
+        .collect();
+    let mut done = run_jobs(&jobs, args.jobs, |&(s, strategy)| {
+        let outcome = args.run.benchmark(&models, &prepared[s], strategy, None, &bar)?;
+        let out = args.out.join(&scenarios[s].0).join(strategy.name());
+        args.run.write(&out, &models, &outcome)?;
+        Ok(outcome)
+    })?
+    .into_iter();
     let mut comparisons = Vec::new();
-    for ((name, _), phases) in scenarios.iter().zip(&prepared) {
-        let mut outcomes = Vec::new();
-        for &strategy in &args.strategies {
-            let outcome = args.run.benchmark(&models, phases, strategy, None, &bar)?;
-            args.run
-                .write(&args.out.join(name).join(strategy.name()), &models, &outcome)?;
-            outcomes.push((strategy, outcome));
-        }
+    for (name, _) in &scenarios {
+        let outcomes: Vec<_> = args.strategies.iter().copied().zip(done.by_ref()).collect();
         let results: Vec<_> = outcomes
             .iter()
             .map(|(strategy, outcome)| (*strategy, args.run.runs(), &outcome.mean))
@@ -134,6 +145,39 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         print!("{table}");
         Ok(())
     }
+}
+
+/// `f` on every item, `workers` at a time, results in the items' order;
+/// the first error stops the remaining items from starting.
+fn run_jobs<T: Sync, R: Send>(
+    items: &[T],
+    workers: usize,
+    f: impl Fn(&T) -> anyhow::Result<R> + Sync,
+) -> anyhow::Result<Vec<R>> {
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let results: Vec<Mutex<Option<anyhow::Result<R>>>> = items.iter().map(|_| Mutex::new(None)).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..workers.clamp(1, items.len().max(1)) {
+            scope.spawn(|| {
+                while !failed.load(Ordering::Relaxed) {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(item) = items.get(i) else { break };
+                    let result = f(item);
+                    failed.fetch_or(result.is_err(), Ordering::Relaxed);
+                    *results[i].lock().expect("job result lock") = Some(result);
+                }
+            });
+        }
+    });
+    let mut out = Vec::with_capacity(items.len());
+    for slot in results {
+        match slot.into_inner().expect("job result lock") {
+            Some(result) => out.push(result?),
+            None => anyhow::bail!("a benchmark failed before this one started"),
+        }
+    }
+    Ok(out)
 }
 
 fn save_png(path: &Path, image: RgbImage) -> anyhow::Result<()> {

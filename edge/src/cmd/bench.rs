@@ -4,6 +4,7 @@
 use clickbait_edge::detect::{self, Ssd, SsdConfig};
 use clickbait_edge::geometry::BBox;
 use clickbait_edge::kernels;
+use clickbait_edge::segment::DEFAULT_WEIGHTS;
 use clickbait_edge::track::{MedianFlow, MedianFlowParams, Tracker};
 use clickbait_edge::train::online::online_batch;
 use clickbait_edge::train::{AdamParams, Trainer};
@@ -75,8 +76,10 @@ fn median_ms(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow:
 }
 
 /// Times an online round (batch of 4 at the input size; `batch_ms` of it
-/// builds and augments the batch), inference on one frame, taking a weight
-/// snapshot to publish, and a tracker update on a 720 x 720 frame.
+/// builds and augments the batch, `batch_720_ms` the same from a 720 x 720
+/// frame), inference on one frame, taking a weight snapshot to publish, a
+/// click on a 720 x 720 frame through the shipped segmenter (null without
+/// it), and a tracker update on a 720 x 720 frame.
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.reference_ops {
         kernels::with_reference_ops(|| measure(args))
@@ -109,7 +112,14 @@ fn measure(args: Args) -> anyhow::Result<()> {
         .map(|(_, dims)| dims.iter().product::<usize>())
         .sum();
     let batch_ms = median_ms(args.iters, || {
-        online_batch(&frame, target, &mut rng);
+        online_batch(&frame, target, side, &mut rng);
+        Ok(())
+    })?;
+    // The same from a 720-line frame, as rounds on the scenarios' frames.
+    let big = texture(720, &mut rng);
+    let big_target = BBox::new(288.0, 216.0, 108.0, 72.0);
+    let batch_720_ms = median_ms(args.iters, || {
+        online_batch(&big, big_target, side, &mut rng);
         Ok(())
     })?;
     let train_step_ms = (!args.infer_only)
@@ -122,7 +132,18 @@ fn measure(args: Args) -> anyhow::Result<()> {
         .transpose()?;
     let gmacs = Ssd::macs(config) as f64 / 1e9;
 
-    let big = texture(720, &mut rng);
+    // A click on the 720-line frame, when the shipped segmenter is there.
+    let weights = std::path::Path::new(DEFAULT_WEIGHTS);
+    let segment_ms = weights
+        .exists()
+        .then(|| {
+            let segmenter = super::segment::load(weights, &device)?;
+            median_ms(args.iters, || {
+                Ok(segmenter.box_for_click(&big, big_target.center()).map(drop)?)
+            })
+        })
+        .transpose()?;
+
     let mut tracker = MedianFlow::new(MedianFlowParams::default());
     tracker.init(&big, BBox::new(300.0, 300.0, 60.0, 60.0))?;
     let shifted: Vec<RgbImage> = (1..=2)
@@ -144,10 +165,11 @@ fn measure(args: Args) -> anyhow::Result<()> {
         "device": args.device,
         "train_step_ms": train_step_ms,
         "infer_ms": infer_ms,
-        "segment_ms": null,
+        "segment_ms": segment_ms,
         "track_ms": track_ms,
         "snapshot_ms": snapshot_ms,
         "batch_ms": batch_ms,
+        "batch_720_ms": batch_720_ms,
         "input_size": config.input_size(),
         "gmacs_per_image": gmacs,
         // Two FLOPs per multiply-add, over the whole detect() call.

@@ -39,9 +39,31 @@ pub fn pretraining(sample: &Sample, rng: &mut impl Rng) -> Sample {
     mirror(&random_crop(&s, rng), rng)
 }
 
-/// The augmentation of the online batch's duplicates: jitter, crop, mirror.
-pub fn online(sample: &Sample, rng: &mut impl Rng) -> Sample {
-    mirror(&random_crop(&photometric(sample, rng), rng), rng)
+/// The augmentation of the online batch's duplicates: crop, then scaled to
+/// `side` x `side` (the detector's input), then jitter and mirror. The
+/// jitter is a per-pixel map, so applying it after the crop and the resize
+/// changes nothing but the number of pixels it runs on (a 720-line frame
+/// has 5.8 times as many as a 300-pixel input).
+pub fn online(sample: &Sample, side: u32, rng: &mut impl Rng) -> Sample {
+    let cropped = resized(&random_crop(sample, rng), side);
+    mirror(&photometric(&cropped, rng), rng)
+}
+
+/// `sample` scaled to `side` x `side`, its boxes with it.
+pub fn resized(sample: &Sample, side: u32) -> Sample {
+    let (w, h) = sample.image.dimensions();
+    if (w, h) == (side, side) {
+        return sample.clone();
+    }
+    let (fx, fy) = (side as f64 / w as f64, side as f64 / h as f64);
+    Sample {
+        image: imageops::resize(&sample.image, side, side, imageops::FilterType::Triangle),
+        boxes: sample
+            .boxes
+            .iter()
+            .map(|b| BBox::new(b.x * fx, b.y * fy, b.w * fx, b.h * fy))
+            .collect(),
+    }
 }
 
 /// A random crop of 10 % to 100 % of the area with aspect ratio 0.6 to 1.67
@@ -237,7 +259,7 @@ mod tests {
     fn pipelines_keep_a_box_inside_the_image() {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         for _ in 0..20 {
-            for out in [pretraining(&sample(), &mut rng), online(&sample(), &mut rng)] {
+            for out in [pretraining(&sample(), &mut rng), online(&sample(), 40, &mut rng)] {
                 let (w, h) = out.image.dimensions();
                 let b = out.boxes[0];
                 assert!(

@@ -32,15 +32,25 @@ pub fn dynamic_shrink(frame_width: u32, bbox: &BBox) -> f64 {
 
 /// The online batch of Section III-A: the raw frame, the frame shrunk by
 /// [`dynamic_shrink`] onto a mean-coloured canvas at a random spot, and one
-/// augmented ([`augment::online`]) duplicate of each.
-pub fn online_batch(frame: &RgbImage, bbox: BBox, rng: &mut impl rand::Rng) -> [Sample; 4] {
+/// augmented ([`augment::online`]) duplicate of each, all at `side` x `side`
+/// (the detector's input). The duplicates are cropped from the full
+/// resolution before they are scaled, so they keep its detail.
+pub fn online_batch(frame: &RgbImage, bbox: BBox, side: u32, rng: &mut impl rand::Rng) -> [Sample; 4] {
     let raw = Sample {
         image: frame.clone(),
         boxes: vec![bbox],
     };
     let shrunk = augment::shrink_onto_canvas(&raw, dynamic_shrink(frame.width(), &bbox), rng);
-    let (raw_aug, shrunk_aug) = (augment::online(&raw, rng), augment::online(&shrunk, rng));
-    [raw, shrunk, raw_aug, shrunk_aug]
+    let (raw_aug, shrunk_aug) = (
+        augment::online(&raw, side, rng),
+        augment::online(&shrunk, side, rng),
+    );
+    [
+        augment::resized(&raw, side),
+        augment::resized(&shrunk, side),
+        raw_aug,
+        shrunk_aug,
+    ]
 }
 
 /// An SSD under training: its variables, network, default boxes, optimizer.
@@ -177,7 +187,7 @@ impl Trainer {
 
     /// One online round: a step on [`online_batch`] of `frame` and its box.
     pub fn round(&mut self, frame: &RgbImage, bbox: BBox) -> Result<f32> {
-        let batch = online_batch(frame, bbox, &mut self.rng);
+        let batch = online_batch(frame, bbox, self.config.input_size() as u32, &mut self.rng);
         let loss = self.step(&batch)?;
         self.rounds += 1;
         Ok(loss)
@@ -240,7 +250,8 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let frame = RgbImage::from_pixel(120, 120, image::Rgb([10, 200, 30]));
         let bbox = BBox::new(30.0, 40.0, 48.0, 24.0);
-        let batch = online_batch(&frame, bbox, &mut rng);
+        // At the frame's own size the raw sample is the frame itself.
+        let batch = online_batch(&frame, bbox, 120, &mut rng);
         assert_eq!(
             batch[0],
             Sample {
@@ -250,8 +261,12 @@ mod tests {
         );
         // S = 10 * 48 / 120 = 4: the box shrinks to 12 x 6.
         assert_eq!((batch[1].boxes[0].w, batch[1].boxes[0].h), (12.0, 6.0));
-        assert_eq!(batch[1].image.dimensions(), (120, 120));
-        for s in &batch[2..] {
+        // At half the size every sample is scaled, boxes with it.
+        let batch = online_batch(&frame, bbox, 60, &mut rng);
+        assert_eq!(batch[0].boxes, [BBox::new(15.0, 20.0, 24.0, 12.0)]);
+        assert_eq!((batch[1].boxes[0].w, batch[1].boxes[0].h), (6.0, 3.0));
+        for s in &batch {
+            assert_eq!(s.image.dimensions(), (60, 60));
             assert_eq!(s.boxes.len(), 1);
         }
     }

@@ -3,7 +3,7 @@
 //! own, generic over a [`ConvKernel`] that does the arithmetic on
 //! contiguous slices.
 
-use super::{dims4, f32_slice, KernelError};
+use super::{check_output_grad, dims4, f32_slice, KernelError};
 use crate::detect::ops::ConvGeometry;
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
 use std::marker::PhantomData;
@@ -89,7 +89,7 @@ impl<K: ConvKernel> CustomOp2 for ConvOp<K> {
             }
             Pass::InputGrad(dims) => {
                 let kernel = K::new(dims, dims4(op, "weight", l2)?, self.geometry)?;
-                check_output(&kernel, l1)?;
+                check_output_grad(op, l1, &kernel.output_dims())?;
                 let (dy, w) = (
                     f32_slice(op, "output gradient", s1, l1)?,
                     f32_slice(op, "weight", s2, l2)?,
@@ -100,7 +100,7 @@ impl<K: ConvKernel> CustomOp2 for ConvOp<K> {
             }
             Pass::WeightGrad(dims) => {
                 let kernel = K::new(dims4(op, "input", l1)?, dims, self.geometry)?;
-                check_output(&kernel, l2)?;
+                check_output_grad(op, l2, &kernel.output_dims())?;
                 let (x, dy) = (
                     f32_slice(op, "input", s1, l1)?,
                     f32_slice(op, "output gradient", s2, l2)?,
@@ -133,17 +133,4 @@ impl<K: ConvKernel> CustomOp2 for ConvOp<K> {
             .transpose()?;
         Ok((dx, dw))
     }
-}
-
-/// Checks that an output gradient has the output's dimensions.
-fn check_output<K: ConvKernel>(kernel: &K, layout: &Layout) -> std::result::Result<(), KernelError> {
-    if layout.dims() == kernel.output_dims() {
-        return Ok(());
-    }
-    Err(KernelError::Shape {
-        op: K::OP,
-        operand: "output gradient",
-        got: layout.dims().to_vec(),
-        expected: format!("{:?}", kernel.output_dims()),
-    })
 }

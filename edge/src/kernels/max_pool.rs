@@ -4,7 +4,7 @@
 //! maximum of its window in row-major order; one task per (image, channel)
 //! plane.
 
-use super::{dims4, f32_slice, KernelError};
+use super::{check_output_grad, dims4, f32_slice, KernelError};
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
@@ -81,15 +81,7 @@ impl CustomOp2 for MaxPoolGrad {
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let shape = PoolShape::new(dims4(OP, "input", l1)?, self.0)?;
-        if l2.dims() != shape.output_dims() {
-            return Err(KernelError::Shape {
-                op: OP,
-                operand: "output gradient",
-                got: l2.dims().to_vec(),
-                expected: format!("{:?}", shape.output_dims()),
-            }
-            .into());
-        }
+        check_output_grad(OP, l2, &shape.output_dims())?;
         let (x, dy) = (
             f32_slice(OP, "input", s1, l1)?,
             f32_slice(OP, "output gradient", s2, l2)?,

@@ -122,6 +122,20 @@ fn dims4(op: &'static str, operand: &'static str, layout: &Layout) -> Result<[us
     })
 }
 
+/// Checks that the output gradient at `layout` has the forward output's
+/// dimensions `expected`.
+fn check_output_grad(op: &'static str, layout: &Layout, expected: &[usize]) -> Result<(), KernelError> {
+    if layout.dims() == expected {
+        return Ok(());
+    }
+    Err(KernelError::Shape {
+        op,
+        operand: "output gradient",
+        got: layout.dims().to_vec(),
+        expected: format!("{expected:?}"),
+    })
+}
+
 /// Threads of rayon's pool, which the kernels share out work to.
 fn threads() -> usize {
     rayon::current_num_threads()

@@ -60,6 +60,8 @@ pub struct Trainer {
     varmap: VarMap,
     ssd: Ssd,
     priors: Vec<Prior>,
+    /// Inference on the same variables (see [`Trainer::live_detector`]).
+    live: Detector,
     adam: Adam,
     rounds: u64,
     rng: ChaCha8Rng,
@@ -76,6 +78,7 @@ impl Trainer {
             config,
             device: device.clone(),
             priors: config.priors().generate(),
+            live: Detector::new(ssd.clone(), device.clone()),
             varmap,
             ssd,
             adam,
@@ -195,8 +198,8 @@ impl Trainer {
 
     /// A detector on the trainer's own variables: it sees every later round
     /// (nothing is copied; use [`Trainer::snapshot`] for a fixed model).
-    pub fn live_detector(&self) -> Detector {
-        Detector::new(self.ssd.clone(), self.device.clone())
+    pub fn live_detector(&self) -> &Detector {
+        &self.live
     }
 
     /// An inference copy of the current weights, unaffected by later steps.

@@ -86,33 +86,40 @@ pub fn develop(canvas: &Canvas, cam: &Camera, e: &Exposure) -> RgbImage {
     let r2 = 1.0 / (cx * cx + cy * cy);
     let sigma = e.noise / 255.0 * 2.45;
     let mut out = RgbImage::new(w, h);
-    for (i, px) in out.pixels_mut().enumerate() {
-        let (x, y) = ((i as u32 % w), (i as u32 / w));
-        let (gx, gy) = (x as f32 / CELL as f32, y as f32 / CELL as f32);
-        let (ix, iy) = (gx as u32, gy as u32);
-        let (tx, ty) = (gx - ix as f32, gy - iy as f32);
-        let at = |a: u32, b: u32| shadow[(b * gw + a) as usize];
-        let top = at(ix, iy) + (at(ix + 1, iy) - at(ix, iy)) * tx;
-        let bottom = at(ix, iy + 1) + (at(ix + 1, iy + 1) - at(ix, iy + 1)) * tx;
-        let cloud = top + (bottom - top) * ty;
-        let (dx, dy) = (x as f32 - cx, y as f32 - cy);
-        let vignette = 1.0 - 0.28 * (dx * dx + dy * dy) * r2;
-        let gain = e.gain * cloud * vignette;
-        let (xi, yi) = (x as i32, y as i32);
-        // One hash per pixel, split into four uniform bytes: two for the
-        // luminance noise (their sum is near-Gaussian), one per chroma channel.
-        let bits = (lattice(e.noise_seed, xi, yi) * 16_777_216.0) as u32
-            ^ ((lattice(e.noise_seed ^ 0xa5a5, yi, xi) * 256.0) as u32 * 0x0100_0000);
-        let byte = |k: u32| ((bits >> (8 * k)) & 0xff) as f32 * (1.0 / 255.0);
-        let luma_noise = (byte(0) + byte(1) - 1.0) * sigma;
-        let p = canvas.rgb[i];
-        let channel = |c: usize| {
-            let lit = p[c] * gain * e.tint[c];
-            let hazy = lit + (haze_colour[c] * e.gain - lit) * haze;
-            let chroma = (byte(2 + c as u32 % 2) - 0.5) * sigma * 0.8;
-            ((hazy + luma_noise + chroma) * 255.0 + 0.5).clamp(0.0, 255.0) as u8
-        };
-        px.0 = [channel(0), channel(1), channel(2)];
+    let at = |a: u32, b: u32| shadow[(b * gw + a) as usize];
+    for (y, row) in out.as_mut().chunks_exact_mut(3 * w as usize).enumerate() {
+        let y = y as u32;
+        let gy = y as f32 / CELL as f32;
+        let iy = gy as u32;
+        let ty = gy - iy as f32;
+        let dy = y as f32 - cy;
+        let first = y as usize * w as usize;
+        for (x, px) in row.chunks_exact_mut(3).enumerate() {
+            let x = x as u32;
+            let gx = x as f32 / CELL as f32;
+            let ix = gx as u32;
+            let tx = gx - ix as f32;
+            let top = at(ix, iy) + (at(ix + 1, iy) - at(ix, iy)) * tx;
+            let bottom = at(ix, iy + 1) + (at(ix + 1, iy + 1) - at(ix, iy + 1)) * tx;
+            let cloud = top + (bottom - top) * ty;
+            let dx = x as f32 - cx;
+            let vignette = 1.0 - 0.28 * (dx * dx + dy * dy) * r2;
+            let gain = e.gain * cloud * vignette;
+            let (xi, yi) = (x as i32, y as i32);
+            // One hash per pixel, split into four uniform bytes: two for the
+            // luminance noise (their sum is near-Gaussian), one per chroma channel.
+            let bits = (lattice(e.noise_seed, xi, yi) * 16_777_216.0) as u32
+                ^ ((lattice(e.noise_seed ^ 0xa5a5, yi, xi) * 256.0) as u32 * 0x0100_0000);
+            let byte = |k: u32| ((bits >> (8 * k)) & 0xff) as f32 * (1.0 / 255.0);
+            let luma_noise = (byte(0) + byte(1) - 1.0) * sigma;
+            let p = canvas.rgb[first + x as usize];
+            for (c, out) in px.iter_mut().enumerate() {
+                let lit = p[c] * gain * e.tint[c];
+                let hazy = lit + (haze_colour[c] * e.gain - lit) * haze;
+                let chroma = (byte(2 + c as u32 % 2) - 0.5) * sigma * 0.8;
+                *out = ((hazy + luma_noise + chroma) * 255.0 + 0.5).clamp(0.0, 255.0) as u8;
+            }
+        }
     }
     out
 }

@@ -81,6 +81,25 @@ pub enum SequenceError {
         #[source]
         source: image::ImageError,
     },
+    /// A frame could not be encoded.
+    #[error("{path}: cannot encode frame: {source}")]
+    Encode {
+        /// The frame file.
+        path: PathBuf,
+        /// The encoder's error.
+        #[source]
+        source: jpeg_encoder::EncodingError,
+    },
+    /// A frame is too large for JPEG.
+    #[error("{path}: a {width}x{height} frame; JPEG holds at most 65535 pixels a side")]
+    TooLarge {
+        /// The frame file.
+        path: PathBuf,
+        /// Its width.
+        width: u32,
+        /// Its height.
+        height: u32,
+    },
     /// A frame has a different size from the first frame.
     #[error("{path}: frame is {got_w}x{got_h}, the sequence is {want_w}x{want_h}")]
     FrameSize {

@@ -2,7 +2,6 @@
 
 use super::{format_groundtruth_line, Metadata, SequenceError, GROUNDTRUTH, IMG_DIR, METADATA};
 use crate::geometry::BBox;
-use image::codecs::jpeg::JpegEncoder;
 use image::RgbImage;
 use std::fs;
 use std::io::{BufWriter, Write};
@@ -58,14 +57,26 @@ impl SequenceWriter {
         self.dir.join(IMG_DIR).join(format!("{:06}.jpg", index + 1))
     }
 
-    /// Encodes and writes frame `index` (0-based) as JPEG.
+    /// Encodes and writes frame `index` (0-based) as JPEG, chroma subsampled
+    /// 4:2:0 as video is (`jpeg-encoder`: about 3x faster than the `image`
+    /// crate's encoder, which was an eighth of a scenario's render time).
     pub fn write_frame(&self, index: usize, frame: &RgbImage) -> Result<(), SequenceError> {
         let path = self.frame_path(index);
         let file = fs::File::create(&path).map_err(SequenceError::io(&path))?;
         let mut out = BufWriter::new(file);
-        JpegEncoder::new_with_quality(&mut out, self.jpeg_quality)
-            .encode_image(frame)
-            .map_err(|source| SequenceError::Frame {
+        let (w, h) = frame.dimensions();
+        let (Ok(w16), Ok(h16)) = (u16::try_from(w), u16::try_from(h)) else {
+            return Err(SequenceError::TooLarge {
+                path,
+                width: w,
+                height: h,
+            });
+        };
+        let mut encoder = jpeg_encoder::Encoder::new(&mut out, self.jpeg_quality);
+        encoder.set_sampling_factor(jpeg_encoder::SamplingFactor::R_4_2_0);
+        encoder
+            .encode(frame.as_raw(), w16, h16, jpeg_encoder::ColorType::Rgb)
+            .map_err(|source| SequenceError::Encode {
                 path: path.clone(),
                 source,
             })?;

@@ -153,6 +153,8 @@ fn toot_compare_sets_p_f_to_the_lowest_p_max_and_writes_the_table() {
             "0.6",
             "--runs",
             "1",
+            "--replay",
+            "4",
             "--quick",
             "--json",
         ])

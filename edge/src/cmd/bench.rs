@@ -112,14 +112,14 @@ fn measure(args: Args) -> anyhow::Result<()> {
         .map(|(_, dims)| dims.iter().product::<usize>())
         .sum();
     let batch_ms = median_ms(args.iters, || {
-        online_batch(&frame, target, side, &mut rng);
+        online_batch(&frame, target, side, None, &mut rng);
         Ok(())
     })?;
     // The same from a 720-line frame, as rounds on the scenarios' frames.
     let big = texture(720, &mut rng);
     let big_target = BBox::new(288.0, 216.0, 108.0, 72.0);
     let batch_720_ms = median_ms(args.iters, || {
-        online_batch(&big, big_target, side, &mut rng);
+        online_batch(&big, big_target, side, None, &mut rng);
         Ok(())
     })?;
     let train_step_ms = (!args.infer_only)

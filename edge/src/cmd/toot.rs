@@ -119,6 +119,11 @@ pub struct RunArgs {
     /// Device: cpu or cuda.
     #[arg(long, default_value = "cpu")]
     device: String,
+    /// Beyond the paper: the online batch's two augmented duplicates come
+    /// from past events instead, drawn from a reservoir of this many frames
+    /// (a uniform sample of every event so far); 0 is the paper's batch.
+    #[arg(long, default_value_t = 0)]
+    replay: usize,
     /// A smoke run: the first 24 train frames, 8 test frames, AP every 4 rounds.
     #[arg(long)]
     quick: bool,
@@ -151,7 +156,7 @@ impl RunArgs {
         let segmenter = Segmenter::load(&segmenter_path, &device)
             .with_context(|| format!("loading segmenter weights {}", segmenter_path.display()))?;
         Ok(Models {
-            start: StartingWeights::of(&pretrained, adam)?,
+            start: StartingWeights::of(&pretrained, adam)?.with_replay(self.replay),
             segmenter,
             weights,
         })

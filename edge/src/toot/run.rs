@@ -18,13 +18,14 @@ use serde::Serialize;
 use std::collections::HashMap;
 use std::ops::Range;
 
-/// The weights every run starts from, and the optimizer settings of the
-/// runs' rounds (each run gets a fresh optimizer).
+/// The weights every run starts from, and the settings of the runs' rounds
+/// (each run gets a fresh optimizer and an empty replay reservoir).
 pub struct StartingWeights {
     config: SsdConfig,
     weights: HashMap<String, Tensor>,
     device: Device,
     adam: AdamParams,
+    replay: usize,
 }
 
 impl StartingWeights {
@@ -36,7 +37,17 @@ impl StartingWeights {
             weights: trainer.weights()?,
             device: trainer.device().clone(),
             adam,
+            replay: 0,
         })
+    }
+
+    /// The same, with rounds that replay past events from a reservoir of
+    /// `capacity` ([`Trainer::with_replay`]).
+    pub fn with_replay(self, capacity: usize) -> Self {
+        Self {
+            replay: capacity,
+            ..self
+        }
     }
 
     /// The network's configuration.
@@ -46,7 +57,7 @@ impl StartingWeights {
 
     /// A trainer on these weights whose augmentation follows `seed`.
     fn trainer(&self, seed: u64) -> candle_core::Result<Trainer> {
-        let mut trainer = Trainer::new(self.config, &self.device, self.adam, seed)?;
+        let mut trainer = Trainer::new(self.config, &self.device, self.adam, seed)?.with_replay(self.replay);
         trainer.set_weights(&self.weights)?;
         Ok(trainer)
     }

@@ -6,6 +6,7 @@ pub mod augment;
 pub mod checkpoint;
 pub mod online;
 pub mod pretrain;
+pub mod replay;
 pub mod voc;
 
 pub use adam::{Adam, AdamParams};

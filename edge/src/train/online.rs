@@ -8,6 +8,7 @@
 
 use super::adam::{Adam, AdamParams};
 use super::augment::{self, Sample};
+use super::replay::Reservoir;
 use crate::detect::detector::input_tensor;
 use crate::detect::encoding::{match_priors, MATCH_IOU};
 use crate::detect::loss::multibox_loss;
@@ -34,22 +35,28 @@ pub fn dynamic_shrink(frame_width: u32, bbox: &BBox) -> f64 {
 /// [`dynamic_shrink`] onto a mean-coloured canvas at a random spot, and one
 /// augmented ([`augment::online`]) duplicate of each, all at `side` x `side`
 /// (the detector's input). The duplicates are cropped from the full
-/// resolution before they are scaled, so they keep its detail.
-pub fn online_batch(frame: &RgbImage, bbox: BBox, side: u32, rng: &mut impl rand::Rng) -> [Sample; 4] {
+/// resolution before they are scaled, so they keep its detail. With `past`
+/// (replay, see [`super::replay`]) the duplicates are augmented from those
+/// two earlier events instead.
+pub fn online_batch(
+    frame: &RgbImage,
+    bbox: BBox,
+    side: u32,
+    past: Option<[&Sample; 2]>,
+    rng: &mut impl rand::Rng,
+) -> [Sample; 4] {
     let raw = Sample {
         image: frame.clone(),
         boxes: vec![bbox],
     };
     let shrunk = augment::shrink_onto_canvas(&raw, dynamic_shrink(frame.width(), &bbox), rng);
-    let (raw_aug, shrunk_aug) = (
-        augment::online(&raw, side, rng),
-        augment::online(&shrunk, side, rng),
-    );
+    let [a, b] = past.unwrap_or([&raw, &shrunk]);
+    let (a_aug, b_aug) = (augment::online(a, side, rng), augment::online(b, side, rng));
     [
         augment::resized(&raw, side),
         augment::resized(&shrunk, side),
-        raw_aug,
-        shrunk_aug,
+        a_aug,
+        b_aug,
     ]
 }
 
@@ -65,6 +72,8 @@ pub struct Trainer {
     adam: Adam,
     rounds: u64,
     rng: ChaCha8Rng,
+    /// Past events the online batch replays (capacity 0: the paper's batch).
+    replay: Reservoir,
 }
 
 impl Trainer {
@@ -84,7 +93,16 @@ impl Trainer {
             adam,
             rounds: 0,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            replay: Reservoir::new(0),
         })
+    }
+
+    /// The trainer with rounds that replay past events (see
+    /// [`super::replay`]) from a reservoir of `capacity` full-resolution
+    /// frames; 0 is the paper's batch.
+    pub fn with_replay(mut self, capacity: usize) -> Self {
+        self.replay = Reservoir::new(capacity);
+        self
     }
 
     /// The network's configuration.
@@ -188,10 +206,22 @@ impl Trainer {
         loss.to_scalar::<f32>()
     }
 
-    /// One online round: a step on [`online_batch`] of `frame` and its box.
+    /// One online round: a step on [`online_batch`] of `frame` and its box,
+    /// replaying two past events when the trainer keeps any.
     pub fn round(&mut self, frame: &RgbImage, bbox: BBox) -> Result<f32> {
-        let batch = online_batch(frame, bbox, self.config.input_size() as u32, &mut self.rng);
+        let side = self.config.input_size() as u32;
+        let rng = &mut self.rng;
+        let past = match (self.replay.draw(rng), self.replay.draw(rng)) {
+            (Some(a), Some(b)) => Some([a, b]),
+            _ => None,
+        };
+        let batch = online_batch(frame, bbox, side, past, rng);
         let loss = self.step(&batch)?;
+        let event = || Sample {
+            image: frame.clone(),
+            boxes: vec![bbox],
+        };
+        self.replay.offer(event, &mut self.rng);
         self.rounds += 1;
         Ok(loss)
     }
@@ -254,7 +284,7 @@ mod tests {
         let frame = RgbImage::from_pixel(120, 120, image::Rgb([10, 200, 30]));
         let bbox = BBox::new(30.0, 40.0, 48.0, 24.0);
         // At the frame's own size the raw sample is the frame itself.
-        let batch = online_batch(&frame, bbox, 120, &mut rng);
+        let batch = online_batch(&frame, bbox, 120, None, &mut rng);
         assert_eq!(
             batch[0],
             Sample {
@@ -265,13 +295,60 @@ mod tests {
         // S = 10 * 48 / 120 = 4: the box shrinks to 12 x 6.
         assert_eq!((batch[1].boxes[0].w, batch[1].boxes[0].h), (12.0, 6.0));
         // At half the size every sample is scaled, boxes with it.
-        let batch = online_batch(&frame, bbox, 60, &mut rng);
+        let batch = online_batch(&frame, bbox, 60, None, &mut rng);
         assert_eq!(batch[0].boxes, [BBox::new(15.0, 20.0, 24.0, 12.0)]);
         assert_eq!((batch[1].boxes[0].w, batch[1].boxes[0].h), (6.0, 3.0));
         for s in &batch {
             assert_eq!(s.image.dimensions(), (60, 60));
             assert_eq!(s.boxes.len(), 1);
         }
+    }
+
+    #[test]
+    fn replayed_duplicates_come_from_the_past_events() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let frame = RgbImage::from_pixel(120, 120, image::Rgb([10, 200, 30]));
+        let past = |colour: u8, bbox: BBox| Sample {
+            image: RgbImage::from_pixel(120, 120, image::Rgb([colour; 3])),
+            boxes: vec![bbox],
+        };
+        let (a, b) = (
+            past(0, BBox::new(0.0, 0.0, 60.0, 60.0)),
+            past(255, BBox::new(60.0, 60.0, 60.0, 60.0)),
+        );
+        let batch = online_batch(
+            &frame,
+            BBox::new(30.0, 40.0, 48.0, 24.0),
+            60,
+            Some([&a, &b]),
+            &mut rng,
+        );
+        assert_eq!(batch[0].image.get_pixel(0, 0).0, [10, 200, 30]);
+        // Photometric jitter moves the flat colours, but not from black to
+        // white; the boxes stay in their quarters (crops keep most of a box).
+        let (dark, bright) = (
+            batch[2].image.get_pixel(30, 30).0,
+            batch[3].image.get_pixel(30, 30).0,
+        );
+        assert!(
+            dark.iter().all(|&c| c < 128) && bright.iter().all(|&c| c > 128),
+            "{dark:?} {bright:?}"
+        );
+        assert_eq!((batch[2].boxes.len(), batch[3].boxes.len()), (1, 1));
+    }
+
+    #[test]
+    fn a_trainer_with_replay_fills_its_reservoir() -> Result<()> {
+        let dev = Device::Cpu;
+        let mut trainer = Trainer::new(SsdConfig::Tiny, &dev, AdamParams::default(), 1)?.with_replay(2);
+        let frame = RgbImage::from_pixel(96, 96, image::Rgb([90, 90, 90]));
+        for _ in 0..3 {
+            assert!(trainer
+                .round(&frame, BBox::new(20.0, 20.0, 30.0, 30.0))?
+                .is_finite());
+        }
+        assert_eq!((trainer.replay.len(), trainer.rounds()), (2, 3));
+        Ok(())
     }
 
     #[test]

@@ -170,20 +170,15 @@ impl MedianFlow {
             return Region::whole(width, height);
         };
         let flow = &self.params.flow;
-        let coarsest = (1usize << flow.levels.saturating_sub(1).min(16)) as f64;
-        let grow = margin * around.w.max(around.h) + coarsest * (flow.window_radius + 1) as f64;
-        let clamp = |v: f64, limit: usize| v.clamp(0.0, limit as f64) as usize;
-        let (x0, y0) = (clamp(around.x - grow, width), clamp(around.y - grow, height));
-        let (x1, y1) = (
-            clamp((around.right() + grow).ceil(), width),
-            clamp((around.bottom() + grow).ceil(), height),
-        );
-        Region {
-            x: x0,
-            y: y0,
-            w: x1 - x0,
-            h: y1 - y0,
-        }
+        let scale = 1usize << flow.levels.saturating_sub(1).min(16);
+        let grow = margin * around.w.max(around.h) + (scale * (flow.window_radius + 1)) as f64;
+        // A region shorter than the coarsest level needs would lose levels
+        // and with them the reach for fast motion (a target entering at the
+        // frame's edge, where the region is cut).
+        let need = scale * self.flow.min_level_side();
+        let (x, w) = span(around.x - grow, around.right() + grow, need, width);
+        let (y, h) = span(around.y - grow, around.bottom() + grow, need, height);
+        Region { x, y, w, h }
     }
 
     /// Why `bbox` cannot be tracked in a `width x height` frame, if it cannot.
@@ -388,6 +383,17 @@ impl Tracker for MedianFlow {
     }
 }
 
+/// The interval `lo..hi` in whole pixels, widened to at least `need` (where
+/// `limit` allows) and moved inside `0..limit`: its start and length.
+fn span(lo: f64, hi: f64, need: usize, limit: usize) -> (usize, usize) {
+    let clamp = |v: f64| (v.max(0.0) as usize).min(limit);
+    let (lo, hi) = (clamp(lo.floor()), clamp(hi.ceil()));
+    let hi = hi.max(lo);
+    let len = (hi - lo).max(need.min(limit));
+    let start = lo.saturating_sub((len - (hi - lo)) / 2).min(limit - len);
+    (start, len)
+}
+
 /// The median ratio of pairwise distances between the kept points after and
 /// before the step: the box's scale change. With `anchored`, distances are
 /// between the points' anchors, each moved by its point's flow.
@@ -483,6 +489,19 @@ mod tests {
         [a.x - b.x, a.y - b.y, a.w - b.w, a.h - b.h]
             .iter()
             .all(|d| d.abs() < tolerance)
+    }
+
+    #[test]
+    fn search_spans_are_widened_to_what_the_pyramid_needs() {
+        // Wide enough: unchanged, whole pixels.
+        assert_eq!(span(10.4, 200.2, 100, 720), (10, 191));
+        // Cut by the frame's top edge and too short: widened downwards.
+        assert_eq!(span(-80.0, 141.0, 176, 720), (0, 176));
+        // Too short in the middle: widened on both sides.
+        assert_eq!(span(300.0, 340.0, 100, 720), (270, 100));
+        // At the far edge: moved inside; never more than the frame.
+        assert_eq!(span(700.0, 800.0, 100, 720), (620, 100));
+        assert_eq!(span(10.0, 20.0, 1000, 720), (0, 720));
     }
 
     #[test]

@@ -82,6 +82,10 @@ struct Tuning {
     /// Measure the scale between the flows' anchors.
     #[arg(long, hide = true)]
     anchored_scale: Option<bool>,
+    /// Fail when the box's size changes by more than this factor in one
+    /// frame; 0 for never.
+    #[arg(long, hide = true)]
+    max_zoom: Option<f32>,
 }
 
 impl Tuning {
@@ -104,6 +108,9 @@ impl Tuning {
         p.residual_of_kept = self.residual_of_kept.unwrap_or(p.residual_of_kept);
         p.max_fb_median = self.max_fb_median.or(p.max_fb_median);
         p.anchored_scale = self.anchored_scale.unwrap_or(p.anchored_scale);
+        if let Some(zoom) = self.max_zoom {
+            p.max_zoom = (zoom > 0.0).then_some(zoom);
+        }
         p
     }
 }

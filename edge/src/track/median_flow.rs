@@ -47,6 +47,9 @@ pub struct MedianFlowParams {
     /// Failure predictor: fail when the median forward-backward error of the
     /// candidate points exceeds this many pixels (Kalal's TLD uses 10).
     pub max_fb_median: Option<f32>,
+    /// Failure predictor: fail when the box grows or shrinks by more than
+    /// this factor in one frame (OpenCV follows any scale).
+    pub max_zoom: Option<f32>,
     /// Convert and filter only the search area of each frame: the box grown
     /// on every side by this many times its longer side plus the flow's
     /// reach on its coarsest level. `None` processes the whole frame
@@ -70,9 +73,11 @@ impl Default for MedianFlowParams {
     /// drifts on low texture) narrowed to OpenCV's 3x3 on the finest level
     /// (closer boxes), NCC patches fitted to small boxes, the residual
     /// over the kept points only, five pyramid levels over a search area of
-    /// half a box side around the box (about 2x faster at equal clicks), and
-    /// the scale measured between the flows' anchors (small targets keep
-    /// their size through zooms).
+    /// half a box side around the box (about 2x faster at equal clicks), the
+    /// scale measured between the flows' anchors (small targets keep their
+    /// size through zooms), and a failure where the box's size changes more
+    /// than 1.5x in one frame (no click saved, but no absurd box handed to
+    /// training: 12 on the four rendered phases).
     fn default() -> Self {
         Self {
             flow: LucasKanadeParams {
@@ -85,6 +90,7 @@ impl Default for MedianFlowParams {
             residual_of_kept: true,
             search_margin: Some(0.5),
             anchored_scale: true,
+            max_zoom: Some(1.5),
             ..Self::opencv()
         }
     }
@@ -105,6 +111,7 @@ impl MedianFlowParams {
             ncc_fits_box: false,
             window_fits_box: false,
             max_fb_median: None,
+            max_zoom: None,
             search_margin: None,
             anchored_scale: false,
         }
@@ -322,6 +329,11 @@ impl MedianFlow {
         } else {
             median_scale(p, self.params.anchored_scale)
         };
+        if let Some(limit) = self.params.max_zoom {
+            if !(1.0 / limit..=limit).contains(&scale) {
+                return Err(TrackFailure::Zoom { ratio: scale });
+            }
+        }
 
         // Points that disagree with the box's motion: the target is not
         // moving as one rigid patch any more.
@@ -526,6 +538,20 @@ mod tests {
     }
 
     #[test]
+    fn a_zoom_beyond_the_limit_is_a_failure() {
+        let target = BBox::from_center(100.0, 75.0, 50.0, 40.0);
+        let params = MedianFlowParams {
+            max_zoom: Some(1.05),
+            ..MedianFlowParams::default()
+        };
+        let mut tracker = start(params, target);
+        match tracker.update(&textured(W, H, 0.0, 0.0, 1.1)) {
+            Err(TrackFailure::Zoom { ratio }) => assert!((ratio - 1.1).abs() < 0.02, "{ratio}"),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
     fn anchors_keep_a_small_target_s_scale() {
         // A 20 px textured disc on a flat background grows by 6%: the outer
         // grid points' windows see only the disc's inside.
@@ -561,7 +587,7 @@ mod tests {
         assert!(
             matches!(
                 failure,
-                Err(TrackFailure::Residual { .. } | TrackFailure::NoPoints)
+                Err(TrackFailure::Residual { .. } | TrackFailure::NoPoints | TrackFailure::Zoom { .. })
             ),
             "{failure:?}"
         );
@@ -580,7 +606,10 @@ mod tests {
         });
         assert!(matches!(
             tracker.update(&jumped),
-            Err(TrackFailure::Residual { .. } | TrackFailure::NoPoints | TrackFailure::LeftFrame)
+            Err(TrackFailure::Residual { .. }
+                | TrackFailure::NoPoints
+                | TrackFailure::LeftFrame
+                | TrackFailure::Zoom { .. })
         ));
     }
 

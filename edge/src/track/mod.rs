@@ -64,6 +64,13 @@ pub enum TrackFailure {
         /// The median forward-backward error in pixels.
         fb_median: f32,
     },
+    /// The box's size changed implausibly in one frame (the points' pairwise
+    /// distances were measured on different objects).
+    #[error("the box's size changed {ratio:.2}x in one frame")]
+    Zoom {
+        /// New size over old.
+        ratio: f32,
+    },
     /// The box is (mostly) outside the frame.
     #[error("the box left the frame")]
     LeftFrame,

@@ -125,6 +125,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Renders into `data` those of the four built-in sequence folders (seed 1,
+/// as `scenario --all --out DATA` writes them) that are missing or
+/// unreadable (an interrupted render has no ground truth), so a benchmark
+/// can start from nothing.
+pub fn ensure_builtin(data: &Path) -> anyhow::Result<()> {
+    for name in ScenarioName::ALL {
+        for phase in Phase::ALL {
+            let dir = data.join(format!("{}-{}", name.as_str(), phase.as_str()));
+            if clickbait_edge::sequence::Sequence::open(&dir).is_err() {
+                render(ScenarioSpec::new(name, phase, 1), &dir, true, false)?;
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Renders one sequence folder and returns its summary (printed as a line
 /// unless `quiet_text`).
 fn render(spec: ScenarioSpec, dir: &Path, preview: bool, quiet_text: bool) -> anyhow::Result<Value> {

@@ -1,5 +1,6 @@
 //! `clickbait-edge toot-compare --data DIR --out OUT [--json]` (or one pair
-//! of phases: `--train DIR --test DIR`, or `--seq DIR --split F`): every
+//! of phases: `--train DIR --test DIR`, or `--seq DIR --split F`; with
+//! none, the built-in scenarios rendered into `OUT/data` first): every
 //! strategy on each scenario, `P_f` set to the lowest `P_max` among them
 //! as in the paper, and the paper's Table I (clicks to `P_f`, mean ITB) as
 //! `OUT/table.md` and `OUT/table.json`, with each strategy's `rounds.csv`
@@ -7,7 +8,7 @@
 //! `OUT/<scenario>-ctb.png`, `OUT/<scenario>-itb.png` and `OUT/p-max.png`.
 
 use super::toot::{progress_bar, strategy_parser, PhaseArgs, Phases, RunArgs};
-use anyhow::{bail, Context};
+use anyhow::Context;
 use clickbait_edge::scenario::ScenarioName;
 use clickbait_edge::toot::compare::{compare, markdown};
 use clickbait_edge::toot::{plot, Strategy};
@@ -21,7 +22,9 @@ use std::sync::Mutex;
 #[derive(clap::Args)]
 pub struct Args {
     /// A folder holding both built-in scenarios as `clickbait-edge scenario
-    /// --all --out DIR` writes them (`car-chaser-train`, `car-chaser-test`, ...).
+    /// --all --out DIR` writes them (`car-chaser-train`, `car-chaser-test`,
+    /// ...). Without it and without phases: `OUT/data`, where the missing
+    /// ones are rendered first.
     #[arg(long, conflicts_with_all = ["train", "seq"])]
     data: Option<PathBuf>,
     #[command(flatten)]
@@ -47,29 +50,34 @@ pub struct Args {
 
 /// The scenarios to compare on, by name.
 fn scenarios(args: &Args) -> anyhow::Result<Vec<(String, Phases)>> {
-    if let Some(data) = &args.data {
-        return ScenarioName::ALL
-            .iter()
-            .map(|name| {
-                let name = name.as_str();
-                let (train, test) = (
-                    data.join(format!("{name}-train")),
-                    data.join(format!("{name}-test")),
-                );
-                let phases = Phases::two(&train, &test).with_context(|| {
-                    format!(
-                        "{name} (render it with `clickbait-edge scenario --all --out {}`)",
-                        data.display()
-                    )
-                })?;
-                Ok((name.to_string(), phases))
-            })
-            .collect();
+    if !args.phases.is_empty() {
+        return Ok(vec![(args.phases.name(), args.phases.open()?)]);
     }
-    if args.phases.is_empty() {
-        bail!("give --data DIR (from `clickbait-edge scenario --all --out DIR`), --train DIR --test DIR, or --seq DIR --split F");
-    }
-    Ok(vec![(args.phases.name(), args.phases.open()?)])
+    let data = match &args.data {
+        Some(data) => data.clone(),
+        None => {
+            let data = args.out.join("data");
+            super::scenario::ensure_builtin(&data)?;
+            data
+        }
+    };
+    ScenarioName::ALL
+        .iter()
+        .map(|name| {
+            let name = name.as_str();
+            let (train, test) = (
+                data.join(format!("{name}-train")),
+                data.join(format!("{name}-test")),
+            );
+            let phases = Phases::two(&train, &test).with_context(|| {
+                format!(
+                    "{name} (render it with `clickbait-edge scenario --all --out {}`)",
+                    data.display()
+                )
+            })?;
+            Ok((name.to_string(), phases))
+        })
+        .collect()
 }
 
 /// Runs every strategy on every scenario and writes the table.

@@ -125,8 +125,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Renders into `data` those of the four built-in sequence folders (seed 1,
-/// as `scenario --all --out DATA` writes them) that are missing or
+/// Renders into `data` those of the four built-in sequence folders (the
+/// default seed, as `scenario --all --out DATA` writes them) that are missing or
 /// unreadable (an interrupted render has no ground truth), so a benchmark
 /// can start from nothing.
 pub fn ensure_builtin(data: &Path) -> anyhow::Result<()> {
@@ -134,7 +134,7 @@ pub fn ensure_builtin(data: &Path) -> anyhow::Result<()> {
         for phase in Phase::ALL {
             let dir = data.join(format!("{}-{}", name.as_str(), phase.as_str()));
             if clickbait_edge::sequence::Sequence::open(&dir).is_err() {
-                render(ScenarioSpec::new(name, phase, 1), &dir, true, false)?;
+                render(ScenarioSpec::new(name, phase, DEFAULT_SEED), &dir, true, false)?;
             }
         }
     }

@@ -185,4 +185,6 @@ fn inspect_reports_errors_on_stderr_with_nonzero_exit() {
     assert_eq!(v["frames"], 2);
     assert_eq!(v["target_frames"], 1);
     assert_eq!(v["width"], 1280);
+    // A 3x4 px target in a 1280x720 frame: no default box of SSD300 fits it.
+    assert_eq!(v["prior_coverage"], 0.0);
 }

@@ -1,6 +1,9 @@
-//! `clickbait-edge inspect --seq DIR [--json]`.
+//! `clickbait-edge inspect --seq DIR [--model NAME] [--json]`.
 
 use anyhow::Context;
+use clickbait_edge::detect::encoding::coverage;
+use clickbait_edge::detect::SsdConfig;
+use clickbait_edge::geometry::BBox;
 use clickbait_edge::sequence::Sequence;
 use serde_json::json;
 use std::path::PathBuf;
@@ -11,6 +14,11 @@ pub struct Args {
     /// Sequence folder (img/ + groundtruth.txt).
     #[arg(long)]
     seq: PathBuf,
+    /// Detector whose default boxes the targets are held against
+    /// (`prior_coverage`: the share of targets one of its boxes fits at
+    /// SSD's matching IoU 0.5, frames resized to its input).
+    #[arg(long, default_value = "ssd-light")]
+    model: String,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
@@ -25,6 +33,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let sizes: Vec<f64> = seq.groundtruth().iter().flatten().map(|b| b.w.max(b.h)).collect();
     let min_size = sizes.iter().copied().fold(f64::INFINITY, f64::min);
     let max_size = sizes.iter().copied().fold(0.0, f64::max);
+    let config = SsdConfig::from_name(&args.model)
+        .ok_or_else(|| anyhow::anyhow!("unknown model {:?} (ssd-light or ssd300-vgg16)", args.model))?;
+    let (w, h) = (f64::from(width), f64::from(height));
+    let relative: Vec<BBox> = seq
+        .groundtruth()
+        .iter()
+        .flatten()
+        .map(|b| BBox::new(b.x / w, b.y / h, b.w / w, b.h / h))
+        .collect();
+    let prior_coverage = coverage(&config.priors().generate(), &relative);
     let summary = json!({
         "frames": seq.len(),
         "width": width,
@@ -32,15 +50,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "target_frames": target_frames,
         "min_target_size": if sizes.is_empty() { None } else { Some(min_size) },
         "max_target_size": if sizes.is_empty() { None } else { Some(max_size) },
+        "prior_coverage": prior_coverage,
         "metadata": seq.metadata(),
     });
     if args.json {
         super::print_json(&summary)
     } else {
         println!(
-            "{}: {} frames of {width}x{height}, target in {target_frames}, target size {min_size:.0}..{max_size:.0} px",
+            "{}: {} frames of {width}x{height}, target in {target_frames}, target size {min_size:.0}..{max_size:.0} px, {} fitted by a default box of {}",
             args.seq.display(),
-            seq.len()
+            seq.len(),
+            prior_coverage.map_or("none".into(), |c| format!("{:.0} %", 100.0 * c)),
+            config.name(),
         );
         Ok(())
     }

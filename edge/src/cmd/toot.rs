@@ -136,6 +136,13 @@ pub struct Models {
     weights: PathBuf,
 }
 
+impl Models {
+    /// The share of `test`'s targets a default box of the detector fits.
+    pub fn coverage(&self, test: &TestSet) -> Option<f64> {
+        test.coverage(&self.start.config().priors())
+    }
+}
+
 impl RunArgs {
     /// Runs averaged.
     pub fn runs(&self) -> usize {
@@ -321,11 +328,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.out.display()
     );
     let s = &outcome.summary;
+    let coverage = models.coverage(&prepared.1);
     if args.json {
-        super::print_json(&serde_json::to_value(s)?)
+        let mut json = serde_json::to_value(s)?;
+        json["test_coverage"] = serde_json::json!(coverage);
+        super::print_json(&json)
     } else {
         println!(
-            "{}: P_0 {:.3}, P_max {:.3}, {} rounds, {} clicks, clicks to P_f {}, mean ITB {}",
+            "{}: P_0 {:.3}, P_max {:.3}, {} rounds, {} clicks, clicks to P_f {}, mean ITB {}, test targets a default box fits {}",
             strategy.name(),
             s.p0,
             s.p_max,
@@ -333,6 +343,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             s.clicks_total,
             s.clicks_to_p_f.map_or("-".into(), |c| c.to_string()),
             s.mean_itb.map_or("-".into(), |m| format!("{m:.2e}")),
+            coverage.map_or("-".into(), |c| format!("{:.0} %", 100.0 * c)),
         );
         Ok(())
     }

@@ -102,13 +102,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?
     .into_iter();
     let mut comparisons = Vec::new();
-    for (name, _) in &scenarios {
+    for ((name, _), (_, test)) in scenarios.iter().zip(&prepared) {
         let outcomes: Vec<_> = args.strategies.iter().copied().zip(done.by_ref()).collect();
         let results: Vec<_> = outcomes
             .iter()
             .map(|(strategy, outcome)| (*strategy, args.run.runs(), &outcome.mean))
             .collect();
-        let mut comparison = compare(name, &results)?;
+        let mut comparison = compare(name, models.coverage(test), &results)?;
         for (summary, (_, outcome)) in comparison.strategies.iter_mut().zip(&outcomes) {
             summary.engine = outcome.summary.engine;
         }

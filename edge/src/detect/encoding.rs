@@ -76,6 +76,20 @@ pub fn match_priors(priors: &[Prior], truths: &[BBox], threshold: f64) -> Target
     Targets { labels, offsets }
 }
 
+/// The share of `truths` that some prior overlaps by at least [`MATCH_IOU`].
+/// Only those are matched beyond SSD's forced best match, so a target no
+/// prior covers is learnt only by regressing a poorly fitting box: this
+/// bounds the recall training readily reaches. `None` without a valid truth.
+pub fn coverage(priors: &[Prior], truths: &[BBox]) -> Option<f64> {
+    let boxes: Vec<BBox> = priors.iter().map(prior_box).collect();
+    let valid: Vec<&BBox> = truths.iter().filter(|t| t.is_valid()).collect();
+    let covered = valid
+        .iter()
+        .filter(|t| boxes.iter().any(|p| t.iou(p) >= MATCH_IOU))
+        .count();
+    (!valid.is_empty()).then(|| covered as f64 / valid.len() as f64)
+}
+
 /// The regression target of box `b` relative to prior `p`: centre offset in
 /// prior sizes and log size ratio, each divided by its variance.
 pub fn encode(p: &Prior, b: &BBox) -> [f32; 4] {
@@ -106,6 +120,20 @@ pub fn decode(p: &Prior, o: &[f32; 4]) -> BBox {
 mod tests {
     use super::*;
     use crate::detect::priors::PriorConfig;
+
+    #[test]
+    fn coverage_counts_the_truths_a_prior_fits() {
+        let priors = PriorConfig::ssd300().generate();
+        let truths = [
+            BBox::new(0.4, 0.4, 0.2, 0.2),   // SSD300's 60 px boxes fit it
+            BBox::new(0.5, 0.5, 0.02, 0.02), // 6 px of 300: far under 30 px
+            BBox::new(0.1, 0.1, 0.1, 0.1),   // 30 px boxes fit it
+            BBox::new(0.0, 0.0, 0.0, 0.0),   // invalid: not counted
+        ];
+        assert_eq!(coverage(&priors, &truths), Some(2.0 / 3.0));
+        assert_eq!(coverage(&priors, &truths[1..2]), Some(0.0));
+        assert_eq!(coverage(&priors, &[]), None);
+    }
 
     fn close(a: &BBox, b: &BBox) -> bool {
         [a.x - b.x, a.y - b.y, a.w - b.w, a.h - b.h]

@@ -19,10 +19,18 @@ pub struct Comparison {
     pub p_f: f64,
     /// Each strategy summarised up to `p_f`, in the order given.
     pub strategies: Vec<Summary>,
+    /// The share of the test phase's targets a default box of the detector
+    /// fits at the matching IoU ([`crate::detect::encoding::coverage`]).
+    pub test_coverage: Option<f64>,
 }
 
-/// Compares the `(strategy, runs, mean timeline)` results of `scenario`.
-pub fn compare(scenario: &str, results: &[(Strategy, usize, &Timeline)]) -> Result<Comparison, TootError> {
+/// Compares the `(strategy, runs, mean timeline)` results of `scenario`,
+/// whose test targets a default box fits in the share `test_coverage`.
+pub fn compare(
+    scenario: &str,
+    test_coverage: Option<f64>,
+    results: &[(Strategy, usize, &Timeline)],
+) -> Result<Comparison, TootError> {
     if results.is_empty() {
         return Err(TootError::Invalid(format!("{scenario}: no strategy to compare")));
     }
@@ -41,6 +49,7 @@ pub fn compare(scenario: &str, results: &[(Strategy, usize, &Timeline)]) -> Resu
         scenario: scenario.to_string(),
         p_f,
         strategies,
+        test_coverage,
     })
 }
 
@@ -71,6 +80,18 @@ pub fn markdown(comparisons: &[Comparison]) -> String {
             )
             .expect("writing to a String");
         }
+    }
+    let covered: Vec<String> = comparisons
+        .iter()
+        .filter_map(|c| Some(format!("{} {:.0} %", c.scenario, 100.0 * c.test_coverage?)))
+        .collect();
+    if !covered.is_empty() {
+        writeln!(
+            text,
+            "\nTest targets a default box fits at IoU 0.5 (SSD's matching threshold; an upper bound on the recall training readily reaches): {}.",
+            covered.join(", ")
+        )
+        .expect("writing to a String");
     }
     text
 }
@@ -103,7 +124,12 @@ mod tests {
             row(1, 1, true, Some(0.5)),
             row(2, 2, false, Some(0.4)),
         ];
-        let c = compare("toy", &[(Strategy::Bbox, 5, &bbox), (Strategy::Track, 5, &track)]).unwrap();
+        let c = compare(
+            "toy",
+            Some(0.25),
+            &[(Strategy::Bbox, 5, &bbox), (Strategy::Track, 5, &track)],
+        )
+        .unwrap();
         assert_eq!(c.p_f, 0.5);
         let (b, t) = (&c.strategies[0], &c.strategies[1]);
         assert_eq!((b.clicks_to_p_f, t.clicks_to_p_f), (Some(2), Some(1)));
@@ -112,13 +138,14 @@ mod tests {
 
         let table = markdown(&[c]);
         let lines: Vec<&str> = table.lines().collect();
-        assert_eq!(lines.len(), 4);
+        assert_eq!(lines.len(), 6);
         assert!(lines[0].starts_with("| scenario | strategy |"));
         assert_eq!(
             lines[3],
             "| toy | track | 5 | 0.100 | 0.500 | 0.500 | 2 | 1 | 1 | 4.00e-1 | 0, 0 |"
         );
-        assert!(compare("none", &[]).is_err());
+        assert!(lines[5].ends_with(": toy 25 %."), "{}", lines[5]);
+        assert!(compare("none", None, &[]).is_err());
     }
 
     #[test]
@@ -126,11 +153,11 @@ mod tests {
         let bbox = vec![row(0, 0, false, Some(0.1)), row(1, 1, true, Some(0.6))];
         let ours = vec![row(0, 0, false, Some(0.1)), row(1, 1, true, Some(0.4))];
         let results = [(Strategy::Bbox, 1, &bbox), (Strategy::TrackSelect, 1, &ours)];
-        let c = compare("toy", &results).unwrap();
+        let c = compare("toy", None, &results).unwrap();
         assert_eq!(c.p_f, 0.6, "track+select's lower P_max does not lower P_f");
         assert_eq!(c.strategies[1].clicks_to_p_f, None);
         // Alone, ours set P_f.
-        let c = compare("toy", &results[1..]).unwrap();
+        let c = compare("toy", None, &results[1..]).unwrap();
         assert_eq!(c.p_f, 0.4);
     }
 }

@@ -398,7 +398,10 @@ mod tests {
         let bbox = timeline(&[true; 2], &[0.1, 0.3, 0.6]);
         let click = timeline(&[true; 2], &[0.1, 0.2, 0.3]);
         let results = [(Strategy::Bbox, 1, &bbox), (Strategy::Click, 1, &click)];
-        let comparisons = [compare("a", &results).unwrap(), compare("b", &results).unwrap()];
+        let comparisons = [
+            compare("a", None, &results).unwrap(),
+            compare("b", None, &results).unwrap(),
+        ];
         let image = p_max_bars(&comparisons).unwrap();
         // A bar's height is the most pixels of its colour in one column
         // (the legend's swatch is shorter).

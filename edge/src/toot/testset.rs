@@ -7,6 +7,8 @@
 //! each frame with the same filter, and its boxes are scaled back to the
 //! frame's own pixels before scoring.
 
+use crate::detect::encoding::coverage;
+use crate::detect::priors::PriorConfig;
 use crate::detect::Detector;
 use crate::geometry::BBox;
 use crate::metrics::{voc07_ap, Detection};
@@ -60,6 +62,21 @@ impl TestSet {
     /// Frames with the target.
     pub fn positives(&self) -> usize {
         self.truth.iter().flatten().count()
+    }
+
+    /// The share of the targets that one of `priors`' default boxes fits at
+    /// the matching IoU (see [`coverage`]); `None` without a target.
+    pub fn coverage(&self, priors: &PriorConfig) -> Option<f64> {
+        let (sx, sy) = self.scale;
+        let side = self.inputs.first().map_or(1, RgbImage::width) as f64;
+        let (w, h) = (sx * side, sy * side);
+        let truths: Vec<BBox> = self
+            .truth
+            .iter()
+            .flatten()
+            .map(|b| BBox::new(b.x / w, b.y / h, b.w / w, b.h / h))
+            .collect();
+        coverage(&priors.generate(), &truths)
     }
 
     /// VOC2007 AP of `detector` over the frames, in batches of

@@ -74,7 +74,11 @@ pub struct LucasKanade {
     template: Vec<f32>,
     grad_x: Vec<f32>,
     grad_y: Vec<f32>,
+    /// The next frame's window, then its difference to the template.
     warped: Vec<f32>,
+    /// Per window radius, each window pixel's column and row offsets from
+    /// the centre.
+    offsets: Vec<(Vec<f32>, Vec<f32>)>,
     /// The last refined window's anchor relative to its centre.
     lean: Point,
 }
@@ -91,6 +95,7 @@ impl LucasKanade {
             grad_x: vec![0.0; side * side],
             grad_y: vec![0.0; side * side],
             warped: vec![0.0; side * side],
+            offsets: (0..=params.window_radius).map(offsets).collect(),
             lean: Point::default(),
         }
     }
@@ -179,35 +184,36 @@ impl LucasKanade {
         let r = self.radius as f32;
         let side = 2 * self.radius + 1;
         let wide = side + 2;
+        let n = side * side;
         prev.levels()[level].sample_grid(at.x - r - 1.0, at.y - r - 1.0, wide, wide, &mut self.rim);
-        let (mut gxx, mut gxy, mut gyy) = (0.0f32, 0.0f32, 0.0f32);
-        // Structure tensor times offset from the centre, for the anchor.
-        let (mut mx, mut my) = (0.0f32, 0.0f32);
         for row in 0..side {
-            for col in 0..side {
-                let i = (row + 1) * wide + col + 1;
-                let s = &self.rim;
+            let up = &self.rim[row * wide..][..wide];
+            let mid = &self.rim[(row + 1) * wide..][..wide];
+            let down = &self.rim[(row + 2) * wide..][..wide];
+            let k = row * side;
+            let rows = self.template[k..k + side]
+                .iter_mut()
+                .zip(&mut self.grad_x[k..k + side])
+                .zip(&mut self.grad_y[k..k + side]);
+            for (col, ((t, gx), gy)) in rows.enumerate() {
                 // Scharr derivative, normalised to grey levels per pixel.
-                let dx = (3.0 * (s[i - wide + 1] - s[i - wide - 1])
-                    + 10.0 * (s[i + 1] - s[i - 1])
-                    + 3.0 * (s[i + wide + 1] - s[i + wide - 1]))
+                *gx = (3.0 * (up[col + 2] - up[col])
+                    + 10.0 * (mid[col + 2] - mid[col])
+                    + 3.0 * (down[col + 2] - down[col]))
                     / 32.0;
-                let dy = (3.0 * (s[i + wide - 1] - s[i - wide - 1])
-                    + 10.0 * (s[i + wide] - s[i - wide])
-                    + 3.0 * (s[i + wide + 1] - s[i - wide + 1]))
+                *gy = (3.0 * (down[col] - up[col])
+                    + 10.0 * (down[col + 1] - up[col + 1])
+                    + 3.0 * (down[col + 2] - up[col + 2]))
                     / 32.0;
-                let k = row * side + col;
-                self.template[k] = s[i];
-                self.grad_x[k] = dx;
-                self.grad_y[k] = dy;
-                gxx += dx * dx;
-                gxy += dx * dy;
-                gyy += dy * dy;
-                let (ox, oy) = (col as f32 - r, row as f32 - r);
-                mx += dx * dx * ox + dx * dy * oy;
-                my += dx * dy * ox + dy * dy * oy;
+                *t = mid[col + 1];
             }
         }
+        let (gx, gy) = (&self.grad_x[..n], &self.grad_y[..n]);
+        let (gxx, gxy, gyy) = (dot(gx, gx), dot(gx, gy), dot(gy, gy));
+        // Structure tensor times offset from the centre, for the anchor.
+        let (ox, oy) = &self.offsets[self.radius];
+        let mx = dot3(gx, gx, ox) + dot3(gx, gy, oy);
+        let my = dot3(gx, gy, ox) + dot3(gy, gy, oy);
         let area = (side * side) as f32;
         let min_eig = (gxx + gyy - ((gxx - gyy).powi(2) + 4.0 * gxy * gxy).sqrt()) / (2.0 * area);
         let det = gxx * gyy - gxy * gxy;
@@ -221,12 +227,13 @@ impl LucasKanade {
         let target = &next.levels()[level];
         for iteration in 0..self.params.max_iterations {
             target.sample_grid(guess.x - r, guess.y - r, side, side, &mut self.warped);
-            let (mut bx, mut by) = (0.0f32, 0.0f32);
-            for k in 0..side * side {
-                let diff = self.template[k] - self.warped[k];
-                bx += diff * self.grad_x[k];
-                by += diff * self.grad_y[k];
+            for (w, t) in self.warped[..n].iter_mut().zip(&self.template[..n]) {
+                *w = t - *w;
             }
+            let (bx, by) = (
+                dot(&self.warped[..n], &self.grad_x[..n]),
+                dot(&self.warped[..n], &self.grad_y[..n]),
+            );
             let step = Point::new((gyy * bx - gxy * by) / det, (gxx * by - gxy * bx) / det);
             if !(step.x.is_finite() && step.y.is_finite()) {
                 return false;
@@ -247,6 +254,55 @@ impl LucasKanade {
         }
         true
     }
+}
+
+/// The column and row offsets from the centre of each pixel of a window of
+/// half side `radius`, row by row.
+fn offsets(radius: usize) -> (Vec<f32>, Vec<f32>) {
+    let side = 2 * radius + 1;
+    let r = radius as f32;
+    (0..side * side)
+        .map(|k| ((k % side) as f32 - r, (k / side) as f32 - r))
+        .unzip()
+}
+
+/// Lanes of the sums below: independent partial sums the compiler can keep
+/// in one SIMD register (a single running float sum cannot be vectorised).
+const LANES: usize = 8;
+
+/// The dot product of `a` and `b`.
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; LANES];
+    let (a_chunks, b_chunks) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let tail: f32 = a_chunks
+        .remainder()
+        .iter()
+        .zip(b_chunks.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (a, b) in a_chunks.zip(b_chunks) {
+        for i in 0..LANES {
+            lanes[i] += a[i] * b[i];
+        }
+    }
+    lanes.iter().sum::<f32>() + tail
+}
+
+/// The sum of `a[i] b[i] c[i]`.
+fn dot3(a: &[f32], b: &[f32], c: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; LANES];
+    let chunks = a
+        .chunks_exact(LANES)
+        .zip(b.chunks_exact(LANES))
+        .zip(c.chunks_exact(LANES));
+    for ((a, b), c) in chunks {
+        for i in 0..LANES {
+            lanes[i] += a[i] * b[i] * c[i];
+        }
+    }
+    let done = a.len() / LANES * LANES;
+    let tail: f32 = (done..a.len()).map(|i| a[i] * b[i] * c[i]).sum();
+    lanes.iter().sum::<f32>() + tail
 }
 
 #[cfg(test)]

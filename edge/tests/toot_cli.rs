@@ -92,9 +92,14 @@ fn toot_prints_the_contracts_summary_and_writes_rounds_and_model() {
             "p_max",
             "rounds",
             "runs",
-            "strategy"
+            "strategy",
+            "test_coverage", // ours
         ]
     );
+    // The tiny detector's 19 px boxes on a 10x10 map fit the 24x20 square
+    // where it sits near a cell's centre: in some test frames, not all.
+    let coverage = json["test_coverage"].as_f64().unwrap();
+    assert!(coverage > 0.0 && coverage < 1.0, "{coverage}");
     // The first 6 frames train, each with the target: 6 rounds, 6 clicks.
     assert_eq!(json["strategy"], "bbox");
     assert_eq!(
@@ -199,7 +204,11 @@ fn toot_compare_sets_p_f_to_the_lowest_p_max_and_writes_the_table() {
         assert!(dir.join("rounds.csv").is_file() && dir.join("model.safetensors").is_file());
     }
     let table = std::fs::read_to_string(out.join("table.md")).unwrap();
-    assert_eq!(table.lines().count(), 2 + 5);
+    // Header, five strategies, a blank line and the coverage line.
+    assert_eq!(table.lines().count(), 2 + 5 + 2);
+    let coverage = scenario["test_coverage"].as_f64().unwrap();
+    let line = format!(": seq {:.0} %.\n", 100.0 * coverage);
+    assert!(coverage > 0.0 && table.ends_with(&line), "{table}");
     let saved: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("table.json")).unwrap()).unwrap();
     assert_eq!(saved, json);

@@ -86,6 +86,10 @@ struct Tuning {
     /// frame; 0 for never.
     #[arg(long, hide = true)]
     max_zoom: Option<f32>,
+    /// Compare NCC patches on the coarsest level where they keep this many
+    /// samples across; 0 for the frame itself.
+    #[arg(long, hide = true)]
+    ncc_min_samples: Option<usize>,
 }
 
 impl Tuning {
@@ -110,6 +114,9 @@ impl Tuning {
         p.anchored_scale = self.anchored_scale.unwrap_or(p.anchored_scale);
         if let Some(zoom) = self.max_zoom {
             p.max_zoom = (zoom > 0.0).then_some(zoom);
+        }
+        if let Some(samples) = self.ncc_min_samples {
+            p.ncc_min_samples = (samples > 0).then_some(samples);
         }
         p
     }

@@ -62,10 +62,19 @@ pub struct MedianFlowParams {
     /// mostly the target's inner texture, so grid distances overstate how
     /// far apart the measured flows are and zooms come out too small.
     pub anchored_scale: bool,
+    /// Compare NCC patches on the coarsest pyramid level where they are
+    /// still at least this many samples across (`None`: always on the frame
+    /// itself, as OpenCV). A 30x30 patch is 900 samples per point and frame
+    /// twice; its half-resolution copy on level 1 tells as well whether the
+    /// texture around a point is the same.
+    pub ncc_min_samples: Option<usize>,
 }
 
 /// The smallest NCC patch side [`MedianFlowParams::ncc_fits_box`] shrinks to.
 pub const MIN_NCC_WINDOW: usize = 7;
+
+/// The default of [`MedianFlowParams::ncc_min_samples`].
+pub const NCC_MIN_SAMPLES: usize = 15;
 
 impl Default for MedianFlowParams {
     /// OpenCV's settings changed where that cut clicks on the rendered
@@ -75,9 +84,11 @@ impl Default for MedianFlowParams {
     /// over the kept points only, five pyramid levels over a search area of
     /// half a box side around the box (about 2x faster at equal clicks), the
     /// scale measured between the flows' anchors (small targets keep their
-    /// size through zooms), and a failure where the box's size changes more
+    /// size through zooms), a failure where the box's size changes more
     /// than 1.5x in one frame (no click saved, but no absurd box handed to
-    /// training: 12 on the four rendered phases).
+    /// training: 12 on the four rendered phases), and 30 px NCC patches
+    /// compared at half resolution (213 -> 208 clicks on 12 rendered
+    /// sequences, +13-21 % updates per second).
     fn default() -> Self {
         Self {
             flow: LucasKanadeParams {
@@ -91,6 +102,7 @@ impl Default for MedianFlowParams {
             search_margin: Some(0.5),
             anchored_scale: true,
             max_zoom: Some(1.5),
+            ncc_min_samples: Some(NCC_MIN_SAMPLES),
             ..Self::opencv()
         }
     }
@@ -114,6 +126,7 @@ impl MedianFlowParams {
             max_zoom: None,
             search_margin: None,
             anchored_scale: false,
+            ncc_min_samples: None,
         }
     }
 }
@@ -234,24 +247,30 @@ impl MedianFlow {
     /// The NCC of every point's patch in the last frame with its tracked
     /// patch in the new one, into `points.ncc` (-1 where a patch is flat).
     fn correlate(&mut self, side: usize) {
+        let level = self.params.ncc_min_samples.map_or(0, |least| {
+            let coarser = (side / least.max(1)).max(1).ilog2() as usize;
+            coarser.min(self.prev.levels().len().min(self.next.levels().len()) - 1)
+        });
+        let scale = (1u32 << level) as f32;
+        let side = side.div_ceil(1 << level);
         let half = (side as f32 - 1.0) / 2.0;
         let (prev_x, prev_y) = self.prev.origin();
         let (next_x, next_y) = self.next.origin();
-        let prev = &self.prev.levels()[0];
-        let next = &self.next.levels()[0];
+        let prev = &self.prev.levels()[level];
+        let next = &self.next.levels()[level];
         let p = &mut self.points;
         for i in 0..p.start.len() {
             let (a, b) = (p.start[i], p.forward[i]);
             prev.sample_grid(
-                a.x - prev_x - half,
-                a.y - prev_y - half,
+                (a.x - prev_x) / scale - half,
+                (a.y - prev_y) / scale - half,
                 side,
                 side,
                 &mut p.patch_prev,
             );
             next.sample_grid(
-                b.x - next_x - half,
-                b.y - next_y - half,
+                (b.x - next_x) / scale - half,
+                (b.y - next_y) / scale - half,
                 side,
                 side,
                 &mut p.patch_next,

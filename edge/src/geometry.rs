@@ -37,6 +37,16 @@ impl BBox {
         Self::new(x0, y0, x1 - x0, y1 - y0)
     }
 
+    /// The box with its x coordinates times `sx` and y coordinates times `sy`.
+    pub fn scaled(&self, sx: f64, sy: f64) -> Self {
+        Self::new(self.x * sx, self.y * sy, self.w * sx, self.h * sy)
+    }
+
+    /// The box in units of a `width x height` frame (the frame is `1 x 1`).
+    pub fn relative_to(&self, width: f64, height: f64) -> Self {
+        Self::new(self.x / width, self.y / height, self.w / width, self.h / height)
+    }
+
     /// Right edge.
     pub fn right(&self) -> f64 {
         self.x + self.w

@@ -40,7 +40,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .groundtruth()
         .iter()
         .flatten()
-        .map(|b| BBox::new(b.x / w, b.y / h, b.w / w, b.h / h))
+        .map(|b| b.relative_to(w, h))
         .collect();
     let prior_coverage = coverage(&config.priors().generate(), &relative);
     let summary = json!({

@@ -31,10 +31,7 @@ impl Tile {
         let height = ((frame.height() as f64 * scale).round() as u32).max(1);
         Self {
             image: resize(frame, side, height, FilterType::Triangle),
-            boxes: boxes
-                .iter()
-                .map(|(b, c)| (BBox::new(b.x * scale, b.y * scale, b.w * scale, b.h * scale), *c))
-                .collect(),
+            boxes: boxes.iter().map(|(b, c)| (b.scaled(scale, scale), *c)).collect(),
             caption,
             flagged: false,
         }

@@ -70,12 +70,7 @@ impl TestSet {
         let (sx, sy) = self.scale;
         let side = self.inputs.first().map_or(1, RgbImage::width) as f64;
         let (w, h) = (sx * side, sy * side);
-        let truths: Vec<BBox> = self
-            .truth
-            .iter()
-            .flatten()
-            .map(|b| BBox::new(b.x / w, b.y / h, b.w / w, b.h / h))
-            .collect();
+        let truths: Vec<BBox> = self.truth.iter().flatten().map(|b| b.relative_to(w, h)).collect();
         coverage(&priors.generate(), &truths)
     }
 
@@ -90,7 +85,7 @@ impl TestSet {
                 detections.extend(boxes.into_iter().map(|b| Detection {
                     index: chunk * EVAL_BATCH + k,
                     score: b.score,
-                    bbox: BBox::new(b.bbox.x * sx, b.bbox.y * sy, b.bbox.w * sx, b.bbox.h * sy),
+                    bbox: b.bbox.scaled(sx, sy),
                 }));
             }
         }

@@ -301,7 +301,9 @@ fn dot3(a: &[f32], b: &[f32], c: &[f32]) -> f32 {
         }
     }
     let done = a.len() / LANES * LANES;
-    let tail: f32 = (done..a.len()).map(|i| a[i] * b[i] * c[i]).sum();
+    let tail: f32 = (a[done..].iter().zip(&b[done..]).zip(&c[done..]))
+        .map(|((x, y), z)| x * y * z)
+        .sum();
     lanes.iter().sum::<f32>() + tail
 }
 

@@ -192,11 +192,7 @@ impl Trainer {
             .iter()
             .map(|s| {
                 let (w, h) = (s.image.width() as f64, s.image.height() as f64);
-                let boxes: Vec<BBox> = s
-                    .boxes
-                    .iter()
-                    .map(|b| BBox::new(b.x / w, b.y / h, b.w / w, b.h / h))
-                    .collect();
+                let boxes: Vec<BBox> = s.boxes.iter().map(|b| b.relative_to(w, h)).collect();
                 match_priors(&self.priors, &boxes, MATCH_IOU)
             })
             .collect();

@@ -12,7 +12,8 @@
 //! - [`engine`]: the ToOT state machine (click -> box -> tracker -> rounds);
 //! - [`toot`]: the ToOT benchmark (strategies, scripted user, runs, figures);
 //! - [`file_error`]: the error type of weights, checkpoints and datasets;
-//! - [`kernels`]: fast CPU ops (convolution, pooling, Adam) for candle.
+//! - [`kernels`]: fast CPU ops (convolution, pooling, Adam) for candle;
+//! - [`resize`]: image scaling (bilinear, SIMD) for every resolution change.
 
 pub mod detect;
 pub mod engine;
@@ -20,6 +21,7 @@ pub mod file_error;
 pub mod geometry;
 pub mod kernels;
 pub mod metrics;
+pub mod resize;
 pub mod scenario;
 pub mod segment;
 pub mod sequence;

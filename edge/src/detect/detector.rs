@@ -35,7 +35,7 @@ pub fn input_tensor(images: &[&RgbImage], size: usize, device: &Device) -> Resul
         let image = if image.dimensions() == (side, side) {
             *image
         } else {
-            resized = image::imageops::resize(*image, side, side, image::imageops::FilterType::Triangle);
+            resized = crate::resize::rgb(image, side, side);
             &resized
         };
         for c in 0..3 {

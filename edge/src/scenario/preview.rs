@@ -3,7 +3,6 @@
 //! glance. The drawing helpers (boxes, digits) are reusable on any image.
 
 use crate::geometry::BBox;
-use image::imageops::{resize, FilterType};
 use image::{Rgb, RgbImage};
 
 /// Ground-truth green.
@@ -30,7 +29,7 @@ impl Tile {
         let scale = side as f64 / frame.width() as f64;
         let height = ((frame.height() as f64 * scale).round() as u32).max(1);
         Self {
-            image: resize(frame, side, height, FilterType::Triangle),
+            image: crate::resize::rgb(frame, side, height),
             boxes: boxes.iter().map(|(b, c)| (b.scaled(scale, scale), *c)).collect(),
             caption,
             flagged: false,

@@ -8,6 +8,8 @@
 //! doubles it while the selected region touches a window edge that is not a
 //! frame edge, so large objects are seen whole.
 
+use crate::geometry::BBox;
+use crate::resize;
 use image::{imageops, RgbImage};
 
 /// Xu et al.'s truncation of the distance channel.
@@ -79,11 +81,11 @@ impl Window {
 
 /// The window's pixels resized to `input x input` (bilinear).
 pub fn crop_resized(image: &RgbImage, window: &Window, input: usize) -> RgbImage {
-    let crop = imageops::crop_imm(image, window.x, window.y, window.w, window.h).to_image();
     if (window.w, window.h) == (input as u32, input as u32) {
-        return crop;
+        return imageops::crop_imm(image, window.x, window.y, window.w, window.h).to_image();
     }
-    imageops::resize(&crop, input as u32, input as u32, imageops::FilterType::Triangle)
+    let region = BBox::new(window.x as f64, window.y as f64, window.w as f64, window.h as f64);
+    resize::rgb_region(image, region, input as u32, input as u32)
 }
 
 /// The four input planes, channel-major (4 x S x S for an S x S `patch`):

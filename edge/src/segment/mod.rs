@@ -21,10 +21,11 @@ pub use postprocess::WindowMask;
 pub use weights::{WeightsError, WeightsInfo};
 
 use crate::geometry::BBox;
+use crate::resize;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use click_map::Window;
-use image::{imageops, GrayImage, ImageBuffer, Luma, RgbImage};
+use image::{GrayImage, RgbImage};
 use std::collections::HashMap;
 use std::path::Path;
 use std::time::Instant;
@@ -180,12 +181,13 @@ impl Segmenter {
         )?;
         let logits: Vec<f32> = self.net.forward_t(&x, false)?.flatten_all()?.to_vec1()?;
         let side = net::OUTPUT as u32;
-        let logits: ImageBuffer<Luma<f32>, Vec<f32>> =
-            ImageBuffer::from_raw(side, side, logits).expect("the network outputs OUTPUT x OUTPUT logits");
-        let up = imageops::resize(&logits, window.w, window.h, imageops::FilterType::Triangle);
-        let mask = GrayImage::from_fn(window.w, window.h, |x, y| {
-            Luma([if up.get_pixel(x, y).0[0] > 0.0 { 255 } else { 0 }])
-        });
+        let up = resize::plane(&logits, side, side, window.w, window.h);
+        let mask = GrayImage::from_vec(
+            window.w,
+            window.h,
+            up.iter().map(|&l| if l > 0.0 { 255 } else { 0 }).collect(),
+        )
+        .expect("the plane is window-sized");
         Ok(WindowMask {
             origin: (window.x, window.y),
             mask,

@@ -15,6 +15,7 @@
 use super::click_map::{self, Window};
 use super::net::{self, SegNet, INPUT, OUTPUT};
 use super::weights::{self, WeightsError, WeightsInfo};
+use crate::resize;
 use crate::scenario::objects::{render_object_scene, ObjectScene};
 use crate::train::augment::{photometric, Sample};
 use crate::train::{Adam, AdamParams};
@@ -90,12 +91,7 @@ pub fn example(scene: &ObjectScene, rng: &mut impl Rng) -> Option<Example> {
             },
         ])
     });
-    let mut mask = imageops::resize(
-        &object,
-        OUTPUT as u32,
-        OUTPUT as u32,
-        imageops::FilterType::Triangle,
-    );
+    let mut mask = resize::gray(&object, OUTPUT as u32, OUTPUT as u32);
     let mut at = window.to_input(click, INPUT);
     if rng.random_bool(0.5) {
         patch = imageops::flip_horizontal(&patch);

@@ -12,8 +12,8 @@ use crate::detect::priors::PriorConfig;
 use crate::detect::Detector;
 use crate::geometry::BBox;
 use crate::metrics::{voc07_ap, Detection};
+use crate::resize;
 use crate::sequence::{Sequence, SequenceError};
-use image::imageops::{self, FilterType};
 use image::RgbImage;
 
 /// Frames per forward pass when evaluating.
@@ -38,7 +38,7 @@ impl TestSet {
         let (mut inputs, mut truth) = (Vec::new(), Vec::new());
         for index in indices {
             let frame = seq.frame(index)?;
-            inputs.push(imageops::resize(&*frame, side, side, FilterType::Triangle));
+            inputs.push(resize::rgb(&frame, side, side));
             truth.push(seq.truth(index));
         }
         let (w, h) = seq.size();

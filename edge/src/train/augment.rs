@@ -5,6 +5,7 @@
 
 use crate::detect::detector::MEAN_RGB;
 use crate::geometry::BBox;
+use crate::resize;
 use image::{imageops, Rgb, RgbImage};
 use rand::Rng;
 
@@ -57,7 +58,7 @@ pub fn resized(sample: &Sample, side: u32) -> Sample {
     }
     let (fx, fy) = (side as f64 / w as f64, side as f64 / h as f64);
     Sample {
-        image: imageops::resize(&sample.image, side, side, imageops::FilterType::Triangle),
+        image: resize::rgb(&sample.image, side, side),
         boxes: sample
             .boxes
             .iter()
@@ -126,7 +127,7 @@ pub fn shrink_onto_canvas(sample: &Sample, factor: f64, rng: &mut impl Rng) -> S
         ((w as f64 * factor).round() as u32).max(1),
         ((h as f64 * factor).round() as u32).max(1),
     );
-    let small = imageops::resize(&sample.image, sw, sh, imageops::FilterType::Triangle);
+    let small = resize::rgb(&sample.image, sw, sh);
     let (ox, oy) = (rng.random_range(0..=w - sw), rng.random_range(0..=h - sh));
     let mut canvas = RgbImage::from_pixel(w, h, Rgb(MEAN_RGB.map(|c| c as u8)));
     imageops::replace(&mut canvas, &small, ox as i64, oy as i64);

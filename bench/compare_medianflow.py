@@ -10,6 +10,9 @@ failure or IoU < 0.5, or a failure on a frame without the target, click on
 the next target frame; clicks restart the tracker from the ground-truth box),
 runs `clickbait-edge track --seq DIR --json` (release build), and prints both
 trackers' figures side by side. Frame decoding is outside both timings.
+With `--repeat N` each tracker replays every folder N times, the two
+alternating, and the speed is each one's best run: on a shared machine a
+single run's speed swings by up to 2x, which hides a 1.5x difference.
 
 On first use it creates bench/.venv and installs opencv-contrib-python-headless
 and numpy there, then re-runs itself inside it.
@@ -86,6 +89,15 @@ def replay_ours(binary, seq, extra):
     return json.loads(out.stdout)
 
 
+def best_speed(seq, name, runs):
+    """The first of identical replays, with the best speed of them all."""
+    figures = [{k: v for k, v in r.items() if k != "fps"} for r in runs]
+    if any(f != figures[0] for f in figures):
+        sys.exit(f"{seq}: {name}'s replays differ in more than speed: {figures}")
+    speeds = [r["fps"] for r in runs if r["fps"] is not None]
+    return {**runs[0], "fps": max(speeds) if speeds else None}
+
+
 def cell(value, digits):
     return "-" if value is None else f"{value:.{digits}f}"
 
@@ -99,8 +111,12 @@ def main():
     parser.add_argument("--no-build", action="store_true", help="use --bin as it is")
     parser.add_argument("--ours-arg", action="append", default=[],
                         help="extra argument for `clickbait-edge track` (repeatable)")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="replays per tracker and folder, alternating; fps is the best (default 1)")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = parser.parse_args()
+    if args.repeat < 1:
+        parser.error("--repeat must be at least 1")
     if not args.no_build:
         subprocess.run(["cargo", "build", "--release", "-q", "-p", "clickbait-edge"], cwd=ROOT, check=True)
 
@@ -108,20 +124,27 @@ def main():
 
     results = {}
     for seq in args.seqs:
-        results[str(seq)] = {"ours": replay_ours(args.bin, seq, args.ours_arg), "opencv": replay_opencv(seq)}
+        runs = {"ours": [], "opencv": []}
+        for _ in range(args.repeat):
+            runs["ours"].append(replay_ours(args.bin, seq, args.ours_arg))
+            runs["opencv"].append(replay_opencv(seq))
+        results[str(seq)] = {name: best_speed(seq, name, r) for name, r in runs.items()}
     if args.json:
         print(json.dumps(results))
         return
-    print(f"OpenCV {cv2.__version__}, {cv2.getNumThreads()} threads; ours: {args.bin.name} {' '.join(args.ours_arg)}")
+    print(f"OpenCV {cv2.__version__}, {cv2.getNumThreads()} threads; ours: {args.bin.name} {' '.join(args.ours_arg)}; "
+          f"fps: best of {args.repeat}")
     header = f"{'sequence':<28} {'frames':>6} {'targets':>7} {'tracker':<7} {'clicks':>6} {'scored':>6} " \
-             f"{'meanIoU':>7} {'succ@.5':>7} {'fps':>7}"
+             f"{'meanIoU':>7} {'succ@.5':>7} {'fps':>7} {'speed':>6}"
     print(header)
     print("-" * len(header))
     for seq, pair in results.items():
+        base = pair["opencv"]["fps"]
         for name, r in pair.items():
+            ratio = r["fps"] / base if r["fps"] and base else None
             print(f"{Path(seq).name[:28]:<28} {r['frames']:>6} {r['target_frames']:>7} {name:<7} {r['clicks']:>6} "
                   f"{r['scored_frames']:>6} {cell(r['mean_iou'], 3):>7} {cell(r['success_050'], 3):>7} "
-                  f"{cell(r['fps'], 0):>7}")
+                  f"{cell(r['fps'], 0):>7} {cell(ratio, 2):>5}x")
 
 
 if __name__ == "__main__":

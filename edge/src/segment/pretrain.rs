@@ -113,7 +113,7 @@ pub fn example(scene: &ObjectScene, rng: &mut impl Rng) -> Option<Example> {
 /// each of a lighting gradient with gamma, blur, sensor noise and JPEG.
 pub fn appearance(patch: RgbImage, rng: &mut impl Rng) -> RgbImage {
     let mut p = photometric(
-        &Sample {
+        Sample {
             image: patch,
             boxes: Vec::new(),
         },

@@ -33,21 +33,31 @@ pub const PRETRAIN_SHRINK: f64 = 0.25;
 /// The full pretraining augmentation: jitter, shrink to 1/4 with p = 0.5,
 /// crop, mirror.
 pub fn pretraining(sample: &Sample, rng: &mut impl Rng) -> Sample {
-    let mut s = photometric(sample, rng);
+    let mut s = photometric(sample.clone(), rng);
     if rng.random_bool(0.5) {
         s = shrink_onto_canvas(&s, PRETRAIN_SHRINK, rng);
     }
-    mirror(&random_crop(&s, rng), rng)
+    mirror(random_crop(&s, rng), rng)
 }
 
 /// The augmentation of the online batch's duplicates: crop, then scaled to
 /// `side` x `side` (the detector's input), then jitter and mirror. The
 /// jitter is a per-pixel map, so applying it after the crop and the resize
 /// changes nothing but the number of pixels it runs on (a 720-line frame
-/// has 5.8 times as many as a 300-pixel input).
+/// has 5.8 times as many as a 300-pixel input). The crop is read straight
+/// from `sample`'s pixels while scaling, never copied out.
 pub fn online(sample: &Sample, side: u32, rng: &mut impl Rng) -> Sample {
-    let cropped = resized(&random_crop(sample, rng), side);
-    mirror(&photometric(&cropped, rng), rng)
+    let cropped = match crop_region(sample, rng) {
+        Some((crop, boxes)) => {
+            let (fx, fy) = (side as f64 / crop.w, side as f64 / crop.h);
+            Sample {
+                image: resize::rgb_region(&sample.image, crop, side, side),
+                boxes: boxes.iter().map(|b| b.scaled(fx, fy)).collect(),
+            }
+        }
+        None => resized(sample, side),
+    };
+    mirror(photometric(cropped, rng), rng)
 }
 
 /// `sample` scaled to `side` x `side`, its boxes with it.
@@ -69,8 +79,28 @@ pub fn resized(sample: &Sample, side: u32) -> Sample {
 
 /// A random crop of 10 % to 100 % of the area with aspect ratio 0.6 to 1.67
 /// (SSD-TensorFlow's ranges) that keeps [`MIN_COVERED`] of every box, the
-/// boxes clipped to it. Without boxes any such crop is valid.
+/// boxes clipped to it. Without boxes any such crop is valid; when none is
+/// found in [`CROP_TRIES`] tries, the sample is left whole.
 pub fn random_crop(sample: &Sample, rng: &mut impl Rng) -> Sample {
+    match crop_region(sample, rng) {
+        Some((crop, boxes)) => Sample {
+            image: imageops::crop_imm(
+                &sample.image,
+                crop.x as u32,
+                crop.y as u32,
+                crop.w as u32,
+                crop.h as u32,
+            )
+            .to_image(),
+            boxes,
+        },
+        None => sample.clone(),
+    }
+}
+
+/// [`random_crop`]'s choice: the crop (whole pixels, inside the image) and
+/// the boxes clipped to it in its coordinates, or `None` when no try fits.
+fn crop_region(sample: &Sample, rng: &mut impl Rng) -> Option<(BBox, Vec<BBox>)> {
     let (w, h) = (sample.image.width() as f64, sample.image.height() as f64);
     for _ in 0..CROP_TRIES {
         let area = rng.random_range(0.1..=1.0) * w * h;
@@ -91,32 +121,28 @@ pub fn random_crop(sample: &Sample, rng: &mut impl Rng) -> Sample {
         if sample.boxes.iter().any(|b| covered(b) < MIN_COVERED) {
             continue;
         }
-        let image = imageops::crop_imm(&sample.image, cx as u32, cy as u32, cw as u32, ch as u32).to_image();
         let boxes = sample
             .boxes
             .iter()
             .filter_map(|b| b.intersection(&crop))
             .map(|b| BBox::new(b.x - cx, b.y - cy, b.w, b.h))
             .collect();
-        return Sample { image, boxes };
+        return Some((crop, boxes));
     }
-    sample.clone()
+    None
 }
 
-/// Horizontal mirror with p = 0.5.
-pub fn mirror(sample: &Sample, rng: &mut impl Rng) -> Sample {
+/// Horizontal mirror with p = 0.5, in place.
+pub fn mirror(mut sample: Sample, rng: &mut impl Rng) -> Sample {
     if !rng.random_bool(0.5) {
-        return sample.clone();
+        return sample;
     }
     let w = sample.image.width() as f64;
-    Sample {
-        image: imageops::flip_horizontal(&sample.image),
-        boxes: sample
-            .boxes
-            .iter()
-            .map(|b| BBox::new(w - b.right(), b.y, b.w, b.h))
-            .collect(),
+    imageops::flip_horizontal_in_place(&mut sample.image);
+    for b in &mut sample.boxes {
+        *b = BBox::new(w - b.right(), b.y, b.w, b.h);
     }
+    sample
 }
 
 /// The image scaled by `factor` (<= 1) placed at a random spot of a canvas of
@@ -142,8 +168,8 @@ pub fn shrink_onto_canvas(sample: &Sample, factor: f64, rng: &mut impl Rng) -> S
 
 /// SSD's photometric distortion: each of brightness (+-32), contrast
 /// (x 0.5..1.5), saturation (x 0.5..1.5) and hue (+-18 degrees) with p = 0.5.
-/// Boxes are unchanged.
-pub fn photometric(sample: &Sample, rng: &mut impl Rng) -> Sample {
+/// Boxes are unchanged; the pixels change in place.
+pub fn photometric(mut sample: Sample, rng: &mut impl Rng) -> Sample {
     let mut maybe = |lo: f32, hi: f32, identity: f32| {
         if rng.random_bool(0.5) {
             rng.random_range(lo..hi)
@@ -155,8 +181,7 @@ pub fn photometric(sample: &Sample, rng: &mut impl Rng) -> Sample {
     let contrast = maybe(0.5, 1.5, 1.0);
     let saturation = maybe(0.5, 1.5, 1.0);
     let (sin, cos) = maybe(-18.0, 18.0, 0.0).to_radians().sin_cos();
-    let mut image = sample.image.clone();
-    for p in image.pixels_mut() {
+    for p in sample.image.pixels_mut() {
         let [r, g, b] = p.0.map(|c| c as f32 * contrast + brightness);
         // Saturation and hue act on the chroma plane of YIQ: scale, rotate.
         let y = 0.299 * r + 0.587 * g + 0.114 * b;
@@ -172,10 +197,7 @@ pub fn photometric(sample: &Sample, rng: &mut impl Rng) -> Sample {
         ];
         p.0 = rgb.map(|c| c.round().clamp(0.0, 255.0) as u8);
     }
-    Sample {
-        image,
-        boxes: sample.boxes.clone(),
-    }
+    sample
 }
 
 #[cfg(test)]
@@ -228,7 +250,7 @@ mod tests {
             let kept = c.boxes[0].area() / s.boxes[0].area();
             assert!(kept >= MIN_COVERED - 1e-9, "{kept}");
             assert_eq!(white(&c.image), c.boxes[0]);
-            let m = mirror(&c, &mut rng);
+            let m = mirror(c, &mut rng);
             assert_eq!(white(&m.image), m.boxes[0]);
         }
         let shrunk = shrink_onto_canvas(&s, 0.5, &mut rng);
@@ -250,10 +272,10 @@ mod tests {
             boxes: sample().boxes,
         };
         let changed = (0..10)
-            .filter(|_| photometric(&s, &mut rng).image != s.image)
+            .filter(|_| photometric(s.clone(), &mut rng).image != s.image)
             .count();
         assert!(changed >= 5, "{changed}");
-        assert_eq!(photometric(&s, &mut rng).boxes, s.boxes);
+        assert_eq!(photometric(s.clone(), &mut rng).boxes, s.boxes);
     }
 
     #[test]

@@ -44,6 +44,9 @@ pub fn rgb(image: &RgbImage, width: u32, height: u32) -> RgbImage {
 
 /// The `region` of `image` (in its pixels, clipped to it) scaled to `width`
 /// x `height`, without copying the region out first.
+///
+/// # Panics
+/// If `region` lies wholly outside the image.
 pub fn rgb_region(image: &RgbImage, region: BBox, width: u32, height: u32) -> RgbImage {
     let (w, h) = image.dimensions();
     let region = region

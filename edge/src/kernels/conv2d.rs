@@ -241,11 +241,13 @@ impl ConvKernel for ConvShape {
                     matmul(cols, pixels, weights_t, dy, false, parallelism);
                     self.for_each_run(band, |row, column, input, len| {
                         let src = &cols[row * pixels + column..][..len];
-                        dx[input..]
-                            .iter_mut()
-                            .step_by(stride)
-                            .zip(src)
-                            .for_each(|(d, s)| *d += s);
+                        let add = |(d, s): (&mut f32, &f32)| *d += s;
+                        // Stride 1 as a plain slice zip: it vectorises, `step_by` does not.
+                        if stride == 1 {
+                            dx[input..][..len].iter_mut().zip(src).for_each(add);
+                        } else {
+                            dx[input..].iter_mut().step_by(stride).zip(src).for_each(add);
+                        }
                     });
                 }
             });

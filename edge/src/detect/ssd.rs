@@ -261,12 +261,29 @@ struct Head {
 impl Head {
     /// `x` (N, C, H, W) -> offsets (N, H W A, 4) and logits (N, H W A, classes),
     /// in the priors' order: row, column, box.
+    ///
+    /// Both heads run as one convolution with their filters stacked: their
+    /// input is unfolded once, and the product is wider (A (4 + classes)
+    /// output channels rather than 4 A and A classes).
     fn forward(&self, x: &Tensor) -> Result<(Tensor, Tensor)> {
         let n = x.dim(0)?;
-        let flat = |y: Tensor, last: usize| y.permute((0, 2, 3, 1))?.reshape((n, (), last));
+        let cat = |a: &Option<Tensor>, b: &Option<Tensor>| match (a, b) {
+            (Some(a), Some(b)) => Tensor::cat(&[a, b], 0).map(Some),
+            _ => Ok(None),
+        };
+        let weight = Tensor::cat(&[&self.loc.weight, &self.conf.weight], 0)?;
+        let bias = cat(&self.loc.bias, &self.conf.bias)?;
+        let y = ops::conv2d(x, &weight, bias.as_ref(), self.loc.geometry)?; // (N, A (4 + classes), H, W)
+        let loc_channels = self.loc.weight.dim(0)?;
+        let conf_channels = self.conf.weight.dim(0)?;
+        let flat = |start: usize, len: usize, last: usize| {
+            y.narrow(1, start, len)?
+                .permute((0, 2, 3, 1))?
+                .reshape((n, (), last))
+        };
         Ok((
-            flat(self.loc.forward(x)?, 4)?,
-            flat(self.conf.forward(x)?, NUM_CLASSES)?,
+            flat(0, loc_channels, 4)?,
+            flat(loc_channels, conf_channels, NUM_CLASSES)?,
         ))
     }
 }

@@ -90,6 +90,10 @@ struct Tuning {
     /// samples across; 0 for the frame itself.
     #[arg(long, hide = true)]
     ncc_min_samples: Option<usize>,
+    /// Drift correction's reach against the start frame's template, in box
+    /// sides; 0 for none.
+    #[arg(long, hide = true)]
+    reanchor: Option<f64>,
 }
 
 impl Tuning {
@@ -117,6 +121,9 @@ impl Tuning {
         }
         if let Some(samples) = self.ncc_min_samples {
             p.ncc_min_samples = (samples > 0).then_some(samples);
+        }
+        if let Some(reach) = self.reanchor {
+            p.reanchor = (reach > 0.0).then_some(reach);
         }
         p
     }

@@ -68,7 +68,23 @@ pub struct MedianFlowParams {
     /// twice; its half-resolution copy on level 1 tells as well whether the
     /// texture around a point is the same.
     pub ncc_min_samples: Option<usize>,
+    /// Drift correction: after each step, search around the new box, up to
+    /// this share of its sides away, for the position whose content best
+    /// matches (NCC) the box's content on the frame the tracker was started
+    /// from, and move the box there when that match is at least
+    /// [`REANCHOR_MIN_NCC`]. `None`: Median Flow alone (OpenCV).
+    pub reanchor: Option<f64>,
 }
+
+/// The default of [`MedianFlowParams::reanchor`]: one template cell.
+pub const REANCHOR_REACH: f64 = 0.05;
+
+/// Samples per side of the template [`MedianFlowParams::reanchor`] compares.
+pub const TEMPLATE_SIDE: usize = 16;
+
+/// The least NCC with the template at which [`MedianFlowParams::reanchor`]
+/// moves the box.
+pub const REANCHOR_MIN_NCC: f32 = 0.5;
 
 /// The smallest NCC patch side [`MedianFlowParams::ncc_fits_box`] shrinks to.
 pub const MIN_NCC_WINDOW: usize = 7;
@@ -88,7 +104,10 @@ impl Default for MedianFlowParams {
     /// than 1.5x in one frame (no click saved, but no absurd box handed to
     /// training: 12 on the four rendered phases), and 30 px NCC patches
     /// compared at half resolution (213 -> 208 clicks on 12 rendered
-    /// sequences, +13-21 % updates per second).
+    /// sequences, +13-21 % updates per second), and a drift correction of
+    /// at most a sixteenth of the box's sides per frame towards the start
+    /// frame's template (208 -> 201 clicks on the same 12; reaching 0.07,
+    /// 0.15 or 0.3 of the sides: 202, 206, 212).
     fn default() -> Self {
         Self {
             flow: LucasKanadeParams {
@@ -103,6 +122,7 @@ impl Default for MedianFlowParams {
             anchored_scale: true,
             max_zoom: Some(1.5),
             ncc_min_samples: Some(NCC_MIN_SAMPLES),
+            reanchor: Some(REANCHOR_REACH),
             ..Self::opencv()
         }
     }
@@ -127,6 +147,7 @@ impl MedianFlowParams {
             search_margin: None,
             anchored_scale: false,
             ncc_min_samples: None,
+            reanchor: None,
         }
     }
 }
@@ -143,6 +164,10 @@ pub struct MedianFlow {
     next: Pyramid,
     target: Option<BBox>,
     points: Points,
+    /// The target's content on the start frame, and a candidate's, for
+    /// [`MedianFlowParams::reanchor`].
+    template: Vec<f32>,
+    candidate: Vec<f32>,
 }
 
 /// Per-point scratch of one update, indexed by grid point.
@@ -174,7 +199,52 @@ impl MedianFlow {
             next: Pyramid::default(),
             target: None,
             points: Points::default(),
+            template: vec![0.0; TEMPLATE_SIDE * TEMPLATE_SIDE],
+            candidate: vec![0.0; TEMPLATE_SIDE * TEMPLATE_SIDE],
         }
+    }
+
+    /// `bbox`'s content on `pyramid`'s frame, [`TEMPLATE_SIDE`] samples per
+    /// side at the centres of equal cells, into `out`; `offset` moves the
+    /// samples by that many cells.
+    fn sample_box(pyramid: &Pyramid, bbox: &BBox, offset: (i32, i32), out: &mut [f32]) {
+        let n = TEMPLATE_SIDE as f32;
+        let step = (bbox.w as f32 / n, bbox.h as f32 / n);
+        let (ox, oy) = pyramid.origin();
+        let x = bbox.x as f32 + (offset.0 as f32 + 0.5) * step.0 - 0.5 - ox;
+        let y = bbox.y as f32 + (offset.1 as f32 + 0.5) * step.1 - 0.5 - oy;
+        pyramid.levels()[0].sample_spaced(x, y, step, TEMPLATE_SIDE, TEMPLATE_SIDE, out);
+    }
+
+    /// [`MedianFlowParams::reanchor`]'s correction of `found`, the box on
+    /// `self.next`.
+    fn reanchor(&mut self, found: BBox) -> BBox {
+        let Some(reach) = self.params.reanchor else {
+            return found;
+        };
+        let steps = (reach * TEMPLATE_SIDE as f64).ceil() as i32;
+        let mut best: (f32, (i32, i32)) = (f32::NEG_INFINITY, (0, 0));
+        for dy in -steps..=steps {
+            for dx in -steps..=steps {
+                Self::sample_box(&self.next, &found, (dx, dy), &mut self.candidate);
+                let score = ncc(&self.template, &self.candidate);
+                // Ties keep the smaller move.
+                let closer = dx.abs() + dy.abs() < best.1 .0.abs() + best.1 .1.abs();
+                if score > best.0 || (score == best.0 && closer) {
+                    best = (score, (dx, dy));
+                }
+            }
+        }
+        if best.0 < REANCHOR_MIN_NCC {
+            return found;
+        }
+        let n = TEMPLATE_SIDE as f64;
+        BBox::new(
+            found.x + best.1 .0 as f64 * found.w / n,
+            found.y + best.1 .1 as f64 * found.h / n,
+            found.w,
+            found.h,
+        )
     }
 
     /// Its settings.
@@ -391,6 +461,9 @@ impl Tracker for MedianFlow {
         let region = self.search_region(frame, &target);
         let (levels, min_side) = (self.params.flow.levels, self.flow.min_level_side());
         self.prev.build(frame, region, levels, min_side);
+        if self.params.reanchor.is_some() {
+            Self::sample_box(&self.prev, &target, (0, 0), &mut self.template);
+        }
         self.target = Some(target);
         Ok(())
     }
@@ -406,6 +479,7 @@ impl Tracker for MedianFlow {
         let (levels, min_side) = (self.params.flow.levels, self.flow.min_level_side());
         self.next.build(frame, region, levels, min_side);
         let moved = self.step(target)?;
+        let moved = self.reanchor(moved);
         // Only a success moves the tracker on; after a failure it still holds
         // the last good frame and box.
         std::mem::swap(&mut self.prev, &mut self.next);
@@ -545,6 +619,30 @@ mod tests {
             let want = BBox::new(target.x + dx, target.y + dy, target.w, target.h);
             assert!(close(&got, &want, 0.3), "step {step}: {got:?} vs {want:?}");
         }
+    }
+
+    #[test]
+    fn drift_correction_moves_a_box_back_onto_its_template() {
+        // A box one template cell off the target on an unchanged frame comes
+        // back; with the correction off, or against a flat frame, it stays.
+        let target = BBox::new(60.0, 40.0, 48.0, 32.0);
+        let frame = textured(W, H, 0.0, 0.0, 1.0);
+        let cell = (target.w / TEMPLATE_SIDE as f64, target.h / TEMPLATE_SIDE as f64);
+        let drifted = BBox::new(target.x + cell.0, target.y - cell.1, target.w, target.h);
+        let corrected = |params: MedianFlowParams, next: &RgbImage| {
+            let mut tracker = start(params, target);
+            let region = tracker.search_region(next, &drifted);
+            tracker
+                .next
+                .build(next, region, params.flow.levels, tracker.flow.min_level_side());
+            tracker.reanchor(drifted)
+        };
+        let on = MedianFlowParams::default();
+        assert!(close(&corrected(on, &frame), &target, 1e-6));
+        let off = MedianFlowParams { reanchor: None, ..on };
+        assert_eq!(corrected(off, &frame), drifted);
+        let flat = RgbImage::from_pixel(W, H, Rgb([128; 3]));
+        assert_eq!(corrected(on, &flat), drifted);
     }
 
     #[test]

@@ -128,6 +128,34 @@ impl GreyImage {
     }
 }
 
+impl GreyImage {
+    /// Bilinearly samples the `w x h` grid of points
+    /// `(x + c * step.0, y + r * step.1)` (sample coordinates) into
+    /// `out[..w * h]`, row by row. Points outside the image take the nearest
+    /// border pixel.
+    pub fn sample_spaced(&self, x: f32, y: f32, step: (f32, f32), w: usize, h: usize, out: &mut [f32]) {
+        let (iw, ih) = (self.width as isize, self.height as isize);
+        let at = |cx: isize, cy: isize| {
+            let cx = cx.clamp(0, iw - 1) as usize;
+            let cy = cy.clamp(0, ih - 1) as usize;
+            self.data[cy * self.width + cx] as f32
+        };
+        for (r, out_row) in out[..w * h].chunks_exact_mut(w).enumerate() {
+            let py = y + r as f32 * step.1;
+            let y0 = py.floor();
+            let (fy, iy) = (py - y0, y0 as isize);
+            for (c, o) in out_row.iter_mut().enumerate() {
+                let px = x + c as f32 * step.0;
+                let x0 = px.floor();
+                let (fx, ix) = (px - x0, x0 as isize);
+                let top = at(ix, iy) + fx * (at(ix + 1, iy) - at(ix, iy));
+                let bottom = at(ix, iy + 1) + fx * (at(ix + 1, iy + 1) - at(ix, iy + 1));
+                *o = top + fy * (bottom - top);
+            }
+        }
+    }
+}
+
 /// A Gaussian pyramid: level 0 is the grey frame, each further level half the
 /// size of the one below (OpenCV's `pyrDown`: 5x5 binomial filter, reflected
 /// borders). Its buffers are reused from frame to frame.
@@ -277,6 +305,22 @@ mod tests {
             .levels()
             .iter()
             .all(|l| l.pixels().iter().all(|&p| p == 90)));
+    }
+
+    #[test]
+    fn spaced_sampling_interpolates_and_clamps_at_borders() {
+        // Columns 0, 40, 80, 120 and rows alike: a plane, so bilinear
+        // sampling is exact at any spacing.
+        let frame = RgbImage::from_fn(4, 4, |x, y| Rgb([(x * 40 + y * 10) as u8; 3]));
+        let mut grey = GreyImage::default();
+        grey.set_from_rgb(&frame, Region::whole(4, 4));
+        let mut out = [0.0f32; 6];
+        grey.sample_spaced(0.25, 0.5, (1.5, 2.0), 3, 2, &mut out);
+        assert_eq!(out, [15.0, 75.0, 125.0, 35.0, 95.0, 145.0]);
+        // x = 3.25 (third column) is past the last pixel and reads it; left
+        // of the image, the first column.
+        grey.sample_spaced(-1.0, 0.0, (1.0, 1.0), 2, 1, &mut out);
+        assert_eq!(out[..2], [0.0, 0.0]);
     }
 
     #[test]

@@ -15,6 +15,12 @@ multiply-adds are printed to check against the bench's `params` and
   (lr 5e-4, betas 0.9 / 0.999, eps 1e-8). Unlike the Rust bench's round this
   excludes building and augmenting the batch and matching the priors.
 
+With `--ops` it times each operation alone instead, at the shapes of
+`clickbait-edge bench --ops` (which it runs, building the release binary
+unless `--no-build`): forward, and forward + backward of the output's sum, in
+PyTorch next to the CPU kernels and candle's own ops, as one Markdown table
+(or JSON with `--json`).
+
 Medians over `--iters` runs after two warm-ups. On first use it creates
 bench/.venv and installs torch there by package name, then re-runs itself
 inside it.
@@ -22,9 +28,11 @@ inside it.
 
 import argparse
 import json
+import subprocess
 import time
+from pathlib import Path
 
-from benchlib import ensure_venv
+from benchlib import ROOT, ensure_venv
 
 
 
@@ -125,16 +133,100 @@ def median_ms(iters, fn):
     return sorted(times)[len(times) // 2]
 
 
+def op_cases(torch, model):
+    """`clickbait-edge bench --ops`'s cases by name: (forward function of x,
+    parameters, or None for an optimizer step)."""
+    f = torch.nn.functional
+
+    def conv(c, out, k, s, p):
+        w = torch.randn(out, c, k, k, requires_grad=True)
+        return lambda x: f.conv2d(x, w, stride=s, padding=p)
+
+    dw = torch.randn(64, 1, 3, 3, requires_grad=True)
+    bn = torch.nn.BatchNorm2d(64).train()
+    return {
+        "conv 3x3/2 3->16": conv(3, 16, 3, 2, 1),
+        "conv 3x3/2 16->32": conv(16, 32, 3, 2, 1),
+        "conv 3x3 64->64": conv(64, 64, 3, 1, 1),
+        "conv 3x3 64->24 (heads)": conv(64, 24, 3, 1, 1),
+        "conv 3x3 128->128": conv(128, 128, 3, 1, 1),
+        "conv 3x3 256->256": conv(256, 256, 3, 1, 1),
+        "conv 1x1 256->64": conv(256, 64, 1, 1, 0),
+        "depthwise 3x3 64": lambda x: f.conv2d(x, dw, padding=1, groups=64),
+        "max-pool 2x2/2 64": lambda x: f.max_pool2d(x, 2, 2),
+        "max-pool 3x3/1 256": lambda x: f.max_pool2d(x, 3, 1, 1),
+        "batch-norm + relu 64": lambda x: f.relu(bn(x)),
+        "adam step (light SSD)": None,
+    }
+
+
+def time_ops(torch, model, ours, iters):
+    """PyTorch's times for each of `ours` (the Rust bench's rows)."""
+    cases = op_cases(torch, model)
+    rows = []
+    for row in ours:
+        forward = cases[row["op"]]
+        if forward is None:
+            model.train()
+            adam = torch.optim.Adam(model.parameters(), lr=5e-4, betas=(0.9, 0.999), eps=1e-8)
+            loc, conf = model(torch.randn(2, 3, 300, 300))
+            (loc.sum() + conf.sum()).backward()
+            torch_forward, torch_train = median_ms(iters, adam.step), None
+        else:
+            x = torch.randn(*row["input"], requires_grad=True)
+
+            def infer():
+                with torch.no_grad():
+                    forward(x)
+
+            def train():
+                forward(x).sum().backward()
+
+            torch_forward, torch_train = median_ms(iters, infer), median_ms(iters, train)
+        rows.append({**row, "torch_forward_ms": torch_forward, "torch_train_ms": torch_train})
+    return rows
+
+
+def print_ops(rows):
+    def ms(v):
+        return "-" if v is None else f"{v:.2f}"
+
+    print("| op | input | forward ms: kernels / candle / PyTorch | forward + backward ms: kernels / candle / PyTorch |")
+    print("|---|---|---|---|")
+    for r in rows:
+        fwd = " / ".join(ms(r[k]) for k in ("forward_ms", "candle_forward_ms", "torch_forward_ms"))
+        train = " / ".join(ms(r[k]) for k in ("train_ms", "candle_train_ms", "torch_train_ms"))
+        print(f"| {r['op']} | {'x'.join(map(str, r['input']))} | {fwd} | {train} |")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--iters", type=int, default=10)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--ops", action="store_true", help="time each operation alone, next to clickbait-edge bench --ops")
+    ap.add_argument("--bin", type=Path, default=ROOT / "target" / "release" / "clickbait-edge",
+                    help="with --ops: the clickbait-edge binary (built with cargo --release unless --no-build)")
+    ap.add_argument("--no-build", action="store_true", help="use --bin as it is")
     args = ap.parse_args()
     ensure_venv(["torch"], ["torch"])
     import torch
 
     torch.set_num_threads(args.threads)
+    if args.ops:
+        if not args.no_build:
+            subprocess.run(["cargo", "build", "--release", "-q", "-p", "clickbait-edge"], cwd=ROOT, check=True)
+        out = subprocess.run([str(args.bin), "bench", "--ops", "--json", "--iters", str(args.iters)],
+                             check=True, capture_output=True, text=True).stdout
+        ours = json.loads(out)
+        torch.manual_seed(0)
+        rows = time_ops(torch, build(torch), ours["ops"], args.iters)
+        if args.json:
+            print(json.dumps({"threads": args.threads, "framework": f"torch {torch.__version__}", "ops": rows}))
+        else:
+            print_ops(rows)
+        return
+
     torch.manual_seed(0)
     model = build(torch)
     params = sum(p.numel() for p in model.parameters())

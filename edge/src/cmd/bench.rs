@@ -37,6 +37,11 @@ pub struct Args {
     /// the forward speed of networks too slow to train here.
     #[arg(long)]
     infer_only: bool,
+    /// Time each operation alone instead (conv2d, depthwise, max-pool,
+    /// BatchNorm, Adam at the light SSD's shapes), with the CPU kernels and
+    /// with candle's own ops; `bench/ssd_torch.py --ops` adds PyTorch's.
+    #[arg(long)]
+    ops: bool,
 }
 
 /// A textured frame: random grey-level blocks smoothed into blobs, so that
@@ -61,7 +66,7 @@ fn texture(side: u32, rng: &mut impl Rng) -> RgbImage {
 }
 
 /// Median of `iters` timings of `f` in milliseconds, after two warm-up calls.
-fn median_ms(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
+pub(super) fn median_ms(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
     for _ in 0..2 {
         f()?;
     }
@@ -81,6 +86,9 @@ fn median_ms(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow:
 /// click on a 720 x 720 frame through the shipped segmenter (null without
 /// it), and a tracker update on a 720 x 720 frame.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.ops {
+        return super::bench_ops::run(args.iters, args.json);
+    }
     if args.reference_ops {
         kernels::with_reference_ops(|| measure(args))
     } else {

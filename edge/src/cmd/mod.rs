@@ -2,6 +2,7 @@
 
 pub mod ap;
 pub mod bench;
+mod bench_ops;
 pub mod detect;
 pub mod inspect;
 pub mod pretrain;

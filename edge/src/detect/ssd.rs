@@ -267,12 +267,11 @@ impl Head {
     /// output channels rather than 4 A and A classes).
     fn forward(&self, x: &Tensor) -> Result<(Tensor, Tensor)> {
         let n = x.dim(0)?;
-        let cat = |a: &Option<Tensor>, b: &Option<Tensor>| match (a, b) {
-            (Some(a), Some(b)) => Tensor::cat(&[a, b], 0).map(Some),
-            _ => Ok(None),
-        };
         let weight = Tensor::cat(&[&self.loc.weight, &self.conf.weight], 0)?;
-        let bias = cat(&self.loc.bias, &self.conf.bias)?;
+        let bias = match (&self.loc.bias, &self.conf.bias) {
+            (Some(loc), Some(conf)) => Some(Tensor::cat(&[loc, conf], 0)?),
+            _ => None,
+        };
         let y = ops::conv2d(x, &weight, bias.as_ref(), self.loc.geometry)?; // (N, A (4 + classes), H, W)
         let loc_channels = self.loc.weight.dim(0)?;
         let conf_channels = self.conf.weight.dim(0)?;

@@ -109,37 +109,24 @@ impl GreyImage {
                 }
             }
         } else {
-            let at = |cx: isize, cy: isize| {
-                let cx = cx.clamp(0, iw - 1) as usize;
-                let cy = cy.clamp(0, ih - 1) as usize;
-                self.data[cy * self.width + cx] as f32
-            };
             for (r, out_row) in out.chunks_exact_mut(w).enumerate() {
                 let cy = iy.saturating_add(r as isize);
                 for (c, o) in out_row.iter_mut().enumerate() {
                     let cx = ix.saturating_add(c as isize);
-                    *o = weights[0] * at(cx, cy)
-                        + weights[1] * at(cx + 1, cy)
-                        + weights[2] * at(cx, cy + 1)
-                        + weights[3] * at(cx + 1, cy + 1);
+                    *o = weights[0] * self.clamped(cx, cy)
+                        + weights[1] * self.clamped(cx + 1, cy)
+                        + weights[2] * self.clamped(cx, cy + 1)
+                        + weights[3] * self.clamped(cx + 1, cy + 1);
                 }
             }
         }
     }
-}
 
-impl GreyImage {
     /// Bilinearly samples the `w x h` grid of points
     /// `(x + c * step.0, y + r * step.1)` (sample coordinates) into
     /// `out[..w * h]`, row by row. Points outside the image take the nearest
     /// border pixel.
     pub fn sample_spaced(&self, x: f32, y: f32, step: (f32, f32), w: usize, h: usize, out: &mut [f32]) {
-        let (iw, ih) = (self.width as isize, self.height as isize);
-        let at = |cx: isize, cy: isize| {
-            let cx = cx.clamp(0, iw - 1) as usize;
-            let cy = cy.clamp(0, ih - 1) as usize;
-            self.data[cy * self.width + cx] as f32
-        };
         for (r, out_row) in out[..w * h].chunks_exact_mut(w).enumerate() {
             let py = y + r as f32 * step.1;
             let y0 = py.floor();
@@ -148,11 +135,20 @@ impl GreyImage {
                 let px = x + c as f32 * step.0;
                 let x0 = px.floor();
                 let (fx, ix) = (px - x0, x0 as isize);
-                let top = at(ix, iy) + fx * (at(ix + 1, iy) - at(ix, iy));
-                let bottom = at(ix, iy + 1) + fx * (at(ix + 1, iy + 1) - at(ix, iy + 1));
+                let (top_left, top_right) = (self.clamped(ix, iy), self.clamped(ix + 1, iy));
+                let (bottom_left, bottom_right) = (self.clamped(ix, iy + 1), self.clamped(ix + 1, iy + 1));
+                let top = top_left + fx * (top_right - top_left);
+                let bottom = bottom_left + fx * (bottom_right - bottom_left);
                 *o = top + fy * (bottom - top);
             }
         }
+    }
+
+    /// The pixel at `(x, y)`, or at the nearest border pixel outside.
+    fn clamped(&self, x: isize, y: isize) -> f32 {
+        let x = x.clamp(0, self.width as isize - 1) as usize;
+        let y = y.clamp(0, self.height as isize - 1) as usize;
+        self.data[y * self.width + x] as f32
     }
 }
 

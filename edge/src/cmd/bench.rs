@@ -7,7 +7,7 @@ use clickbait_edge::kernels;
 use clickbait_edge::segment::DEFAULT_WEIGHTS;
 use clickbait_edge::track::{MedianFlow, MedianFlowParams, Tracker};
 use clickbait_edge::train::online::online_batch;
-use clickbait_edge::train::{AdamParams, Trainer};
+use clickbait_edge::train::{AdamParams, RoundNorm, Trainer};
 use image::{Rgb, RgbImage};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -111,7 +111,9 @@ fn measure(args: Args) -> anyhow::Result<()> {
         side as f64 * 0.1,
     );
 
-    let mut trainer = Trainer::new(config, &device, AdamParams::default(), 1)?;
+    // Issue 5 compares this step with PyTorch's in BatchNorm's training mode.
+    let mut trainer =
+        Trainer::new(config, &device, AdamParams::default(), 1)?.with_round_norm(RoundNorm::Batch);
     // Learned parameters only, not BatchNorm's running statistics.
     let params: usize = trainer
         .shapes()

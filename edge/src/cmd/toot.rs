@@ -10,7 +10,7 @@ use clickbait_edge::detect;
 use clickbait_edge::segment::{self, Segmenter};
 use clickbait_edge::sequence::Sequence;
 use clickbait_edge::toot::{rounds, Benchmark, Outcome, StartingWeights, Strategy, TestSet, TrainPhase};
-use clickbait_edge::train::{checkpoint, AdamParams};
+use clickbait_edge::train::{checkpoint, AdamParams, RoundNorm};
 use indicatif::ProgressBar;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -124,6 +124,10 @@ pub struct RunArgs {
     /// (a uniform sample of every event so far); 0 is the paper's batch.
     #[arg(long, default_value_t = 0)]
     replay: usize,
+    /// BatchNorm on each round's batch statistics (training mode, updating
+    /// the running ones) instead of the pretrained statistics, fixed.
+    #[arg(long)]
+    batch_stats: bool,
     /// A smoke run: the first 24 train frames, 8 test frames, AP every 4 rounds.
     #[arg(long)]
     quick: bool,
@@ -163,7 +167,13 @@ impl RunArgs {
         let segmenter = Segmenter::load(&segmenter_path, &device)
             .with_context(|| format!("loading segmenter weights {}", segmenter_path.display()))?;
         Ok(Models {
-            start: StartingWeights::of(&pretrained, adam)?.with_replay(self.replay),
+            start: StartingWeights::of(&pretrained, adam)?
+                .with_replay(self.replay)
+                .with_round_norm(if self.batch_stats {
+                    RoundNorm::Batch
+                } else {
+                    RoundNorm::Frozen
+                }),
             segmenter,
             weights,
         })

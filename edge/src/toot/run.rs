@@ -12,7 +12,7 @@ use crate::detect::{Detector, SsdConfig};
 use crate::engine::{ClickSegmenter, Counters, Engine};
 use crate::sequence::Sequence;
 use crate::track::{MedianFlow, MedianFlowParams};
-use crate::train::{AdamParams, Trainer};
+use crate::train::{AdamParams, RoundNorm, Trainer};
 use candle_core::{Device, Tensor};
 use serde::Serialize;
 use std::collections::HashMap;
@@ -26,6 +26,7 @@ pub struct StartingWeights {
     device: Device,
     adam: AdamParams,
     replay: usize,
+    round_norm: RoundNorm,
 }
 
 impl StartingWeights {
@@ -38,7 +39,17 @@ impl StartingWeights {
             device: trainer.device().clone(),
             adam,
             replay: 0,
+            round_norm: RoundNorm::default(),
         })
+    }
+
+    /// The same, with rounds whose BatchNorm normalises as `norm` says
+    /// ([`Trainer::with_round_norm`]).
+    pub fn with_round_norm(self, norm: RoundNorm) -> Self {
+        Self {
+            round_norm: norm,
+            ..self
+        }
     }
 
     /// The same, with rounds that replay past events from a reservoir of
@@ -57,7 +68,9 @@ impl StartingWeights {
 
     /// A trainer on these weights whose augmentation follows `seed`.
     fn trainer(&self, seed: u64) -> candle_core::Result<Trainer> {
-        let mut trainer = Trainer::new(self.config, &self.device, self.adam, seed)?.with_replay(self.replay);
+        let mut trainer = Trainer::new(self.config, &self.device, self.adam, seed)?
+            .with_replay(self.replay)
+            .with_round_norm(self.round_norm);
         trainer.set_weights(&self.weights)?;
         Ok(trainer)
     }

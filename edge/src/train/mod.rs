@@ -10,4 +10,4 @@ pub mod replay;
 pub mod voc;
 
 pub use adam::{Adam, AdamParams};
-pub use online::{Published, Trainer};
+pub use online::{Published, RoundNorm, Trainer};

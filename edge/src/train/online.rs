@@ -74,6 +74,24 @@ pub struct Trainer {
     rng: ChaCha8Rng,
     /// Past events the online batch replays (capacity 0: the paper's batch).
     replay: Reservoir,
+    /// How BatchNorm normalises in online rounds.
+    round_norm: RoundNorm,
+}
+
+/// How BatchNorm layers normalise during an online round.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum RoundNorm {
+    /// With the running statistics of pretraining, fixed: each layer is an
+    /// affine map whose scale and shift still train. The paper's detector
+    /// (VGG16 SSD) has no BatchNorm at all, and the batch of one frame's
+    /// four views is a poor sample of the statistics; on person-finder
+    /// (`toot --strategy bbox --runs 1`, seeds 1 and 2) P_max was 0.355
+    /// and 0.465 this way, 0.144 and 0.010 with batch statistics.
+    #[default]
+    Frozen,
+    /// With the statistics of each round's batch, updating the running ones
+    /// (BatchNorm's training mode, as in pretraining).
+    Batch,
 }
 
 impl Trainer {
@@ -94,7 +112,14 @@ impl Trainer {
             rounds: 0,
             rng: ChaCha8Rng::seed_from_u64(seed),
             replay: Reservoir::new(0),
+            round_norm: RoundNorm::default(),
         })
+    }
+
+    /// The trainer with online rounds that normalise as `norm` says.
+    pub fn with_round_norm(mut self, norm: RoundNorm) -> Self {
+        self.round_norm = norm;
+        self
     }
 
     /// The trainer with rounds that replay past events (see
@@ -186,6 +211,11 @@ impl Trainer {
     /// One optimizer step on `batch` (boxes in each image's pixels), with
     /// BatchNorm on batch statistics; returns the MultiBox loss before it.
     pub fn step(&mut self, batch: &[Sample]) -> Result<f32> {
+        self.step_with(batch, RoundNorm::Batch)
+    }
+
+    /// [`Trainer::step`] with BatchNorm normalising as `norm` says.
+    fn step_with(&mut self, batch: &[Sample], norm: RoundNorm) -> Result<f32> {
         let images: Vec<&RgbImage> = batch.iter().map(|s| &s.image).collect();
         let x = input_tensor(&images, self.config.input_size(), &self.device)?;
         let targets: Vec<_> = batch
@@ -196,14 +226,15 @@ impl Trainer {
                 match_priors(&self.priors, &boxes, MATCH_IOU)
             })
             .collect();
-        let (loc, conf) = self.ssd.forward_t(&x, true)?;
+        let (loc, conf) = self.ssd.forward_t(&x, norm == RoundNorm::Batch)?;
         let loss = multibox_loss(&loc, &conf, &targets)?;
         self.adam.backward_step(&loss)?;
         loss.to_scalar::<f32>()
     }
 
     /// One online round: a step on [`online_batch`] of `frame` and its box,
-    /// replaying two past events when the trainer keeps any.
+    /// replaying two past events when the trainer keeps any, with BatchNorm
+    /// as [`Trainer::with_round_norm`] set.
     pub fn round(&mut self, frame: &RgbImage, bbox: BBox) -> Result<f32> {
         let side = self.config.input_size() as u32;
         let rng = &mut self.rng;
@@ -212,7 +243,7 @@ impl Trainer {
             _ => None,
         };
         let batch = online_batch(frame, bbox, side, past, rng);
-        let loss = self.step(&batch)?;
+        let loss = self.step_with(&batch, self.round_norm)?;
         let event = || Sample {
             image: frame.clone(),
             boxes: vec![bbox],
@@ -331,6 +362,34 @@ mod tests {
             "{dark:?} {bright:?}"
         );
         assert_eq!((batch[2].boxes.len(), batch[3].boxes.len()), (1, 1));
+    }
+
+    #[test]
+    fn frozen_rounds_keep_the_running_statistics_and_train_the_rest() -> Result<()> {
+        let dev = Device::Cpu;
+        let frame = RgbImage::from_fn(96, 96, |x, y| image::Rgb([(x * 2) as u8, (y * 2) as u8, 90]));
+        let target = BBox::new(20.0, 20.0, 30.0, 30.0);
+        for norm in [RoundNorm::Frozen, RoundNorm::Batch] {
+            let mut trainer =
+                Trainer::new(SsdConfig::Tiny, &dev, AdamParams::default(), 1)?.with_round_norm(norm);
+            let before = trainer.weights()?;
+            trainer.round(&frame, target)?;
+            let after = trainer.weights()?;
+            let moved = |part: &str| -> Result<bool> {
+                let mut any = false;
+                for (name, t) in before.iter().filter(|(n, _)| n.contains(part)) {
+                    any |= (t - &after[name])?.abs()?.max_all()?.to_scalar::<f32>()? > 0.0;
+                }
+                Ok(any)
+            };
+            assert_eq!(
+                moved("running_")?,
+                norm == RoundNorm::Batch,
+                "{norm:?}: running statistics"
+            );
+            assert!(moved(".weight")?, "{norm:?}: the weights train");
+        }
+        Ok(())
     }
 
     #[test]

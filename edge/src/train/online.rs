@@ -85,8 +85,8 @@ pub enum RoundNorm {
     /// affine map whose scale and shift still train. The paper's detector
     /// (VGG16 SSD) has no BatchNorm at all, and the batch of one frame's
     /// four views is a poor sample of the statistics; on person-finder
-    /// (`toot --strategy bbox --runs 1`, seeds 1 and 2) P_max was 0.355
-    /// and 0.465 this way, 0.144 and 0.010 with batch statistics.
+    /// (`toot --strategy bbox --runs 1`, seeds 1-3) P_max was 0.355, 0.465
+    /// and 0.424 this way, 0.144, 0.010 and 0.168 with batch statistics.
     #[default]
     Frozen,
     /// With the statistics of each round's batch, updating the running ones

@@ -217,12 +217,14 @@ impl CustomOp3 for GradSums<'_> {
         let (sum_dz, sum_dz_xhat): (Vec<f32>, Vec<f32>) = (0..planes.c)
             .into_par_iter()
             .map(|ch| {
+                let mean = norm.mean[ch];
                 let (mut dz, mut dz_xc) = (0.0, 0.0);
                 for ((x, y), dy) in planes.of(x, ch).zip(planes.of(y, ch)).zip(planes.of(dy, ch)) {
-                    dz += lane_sum_indexed(x.len(), |i| norm.pre_activation(y[i], dy[i]));
-                    dz_xc += lane_sum_indexed(x.len(), |i| {
-                        norm.pre_activation(y[i], dy[i]) * (x[i] - norm.mean[ch])
+                    let [a, b] = lane_sums_indexed(x.len(), |i| {
+                        let dz = norm.pre_activation(y[i], dy[i]);
+                        [dz, dz * (x[i] - mean)]
                     });
+                    (dz, dz_xc) = (dz + a, dz_xc + b);
                 }
                 (dz, dz_xc * norm.inv_std[ch])
             })
@@ -327,21 +329,32 @@ fn channel_slice<'a>(
 
 /// The sum of `f` over `xs`.
 fn lane_sum(xs: &[f32], f: impl Fn(f32) -> f32) -> f32 {
-    lane_sum_indexed(xs.len(), |i| f(xs[i]))
+    let [sum] = lane_sums_indexed(xs.len(), |i| [f(xs[i])]);
+    sum
 }
 
-/// The sum of `f(i)` for `i` in `0..n`, in 16 partial sums: a single running
-/// sum is a chain of dependent additions the compiler may not reorder, 16
-/// independent ones vectorise.
-fn lane_sum_indexed(n: usize, f: impl Fn(usize) -> f32) -> f32 {
-    let mut lanes = [0.0f32; 16];
+/// The sums of the `K` components of `f(i)` for `i` in `0..n`, in one pass
+/// (so that the inputs `f` reads stream through the cache once), each in 16
+/// partial sums: a single running sum is a chain of dependent additions the
+/// compiler may not reorder, 16 independent ones vectorise.
+fn lane_sums_indexed<const K: usize>(n: usize, f: impl Fn(usize) -> [f32; K]) -> [f32; K] {
+    let mut lanes = [[0.0f32; 16]; K];
     let full = n / 16 * 16;
     for base in (0..full).step_by(16) {
-        for (k, lane) in lanes.iter_mut().enumerate() {
-            *lane += f(base + k);
+        for k in 0..16 {
+            let v = f(base + k);
+            for (lane, v) in lanes.iter_mut().zip(v) {
+                lane[k] += v;
+            }
         }
     }
-    lanes.iter().sum::<f32>() + (full..n).map(f).sum::<f32>()
+    let mut sums = lanes.map(|lane| lane.iter().sum::<f32>());
+    for i in full..n {
+        for (sum, v) in sums.iter_mut().zip(f(i)) {
+            *sum += v;
+        }
+    }
+    sums
 }
 
 #[cfg(test)]

@@ -10,7 +10,8 @@
 //! - weight gradient: `dW = sum_n dy_n cols^T`.
 //!
 //! Pointwise convolutions (1x1, stride 1, no padding) skip the unfolding:
-//! the image already is `cols`.
+//! the image already is `cols`; other stride-1 convolutions avoid it too, as
+//! sums of shifted products ([`taps`]).
 
 use super::conv_op::{self, ConvKernel};
 use super::matmul::{matmul, matmul_unchecked, parallelism_for, MatRef};
@@ -19,6 +20,8 @@ use crate::detect::ops::ConvGeometry;
 use candle_core::{Result, Tensor};
 use rayon::prelude::*;
 use std::ops::Range;
+
+mod taps;
 
 /// Bytes of unfolded input a band aims at: about half of a core's L2 cache,
 /// leaving room for the weights' packed panels.
@@ -192,8 +195,11 @@ impl ConvKernel for ConvShape {
         [self.batch, self.out_channels, self.out_height, self.out_width]
     }
 
-    /// `y = conv(x, w)`; tasks are (image, band) pairs.
+    /// `y = conv(x, w)`; tasks are (image, band) pairs (by taps: images).
     fn forward(&self, x: &[f32], w: &[f32], y: &mut [f32]) {
+        if self.by_taps() {
+            return self.forward_by_taps(x, w, y);
+        }
         let rows = self.band_rows(threads().div_ceil(self.batch));
         let bands = self.out_height.div_ceil(rows);
         let tasks = self.batch * bands;
@@ -216,7 +222,11 @@ impl ConvKernel for ConvShape {
     }
 
     /// `dx` (zeroed) += the input gradient of `dy`; one task per image.
+    /// [`ConvShape::by_taps`] picks the path of all three passes.
     fn input_grad(&self, dy: &[f32], w: &[f32], dx: &mut [f32]) {
+        if self.by_taps() {
+            return self.input_grad_by_taps(dy, w, dx);
+        }
         let rows = self.band_rows(1);
         let weights_t = MatRef::new(w, self.out_channels, self.unfolded_rows()).t();
         let parallelism = parallelism_for(self.batch);
@@ -256,6 +266,9 @@ impl ConvKernel for ConvShape {
     /// `dw` = the weight gradient of `dy`; one partial sum per image, added
     /// in image order so that the result does not depend on scheduling.
     fn weight_grad(&self, x: &[f32], dy: &[f32], dw: &mut [f32]) {
+        if self.by_taps() {
+            return self.weight_grad_by_taps(x, dy, dw);
+        }
         let rows = self.band_rows(1);
         let parallelism = parallelism_for(self.batch);
         let mut partials = vec![0.0; self.batch * dw.len()];
@@ -337,7 +350,8 @@ mod tests {
     }
 
     /// Input dims, output channels and geometry of the cases: odd sides,
-    /// stride 2, padding, dilation, pointwise, batch 1 and 4. (Candle's
+    /// stride 2, padding, dilation, pointwise, batch 1 and 4; stride-1
+    /// cases with fewer outputs than inputs run by taps, the others by im2col. (Candle's
     /// input gradient has the wrong width where a stride-2 convolution
     /// drops a different number of rows and columns, so the cases avoid it.)
     fn cases() -> Vec<([usize; 4], usize, ConvGeometry)> {
@@ -348,6 +362,8 @@ mod tests {
             ([4, 5, 6, 7], 4, geometry(1, 1, 0, 1)),
             ([1, 2, 5, 5], 3, geometry(3, 1, 0, 1)),
             ([3, 2, 9, 7], 2, geometry(1, 2, 0, 1)),
+            ([4, 6, 8, 7], 4, geometry(3, 1, 1, 1)),
+            ([1, 5, 6, 6], 2, geometry(3, 1, 0, 1)),
         ]
     }
 
@@ -393,6 +409,21 @@ mod tests {
         assert!(shape.band_rows(1) < 30);
         let inputs = [uniform(&[1, 40, 30, 64], 1)?, uniform(&[2, 40, 3, 3], 2)?];
         assert_same_op(&inputs, &kernel(g), &reference(g), 1e-4, "banded")
+    }
+
+    #[test]
+    fn taps_run_the_stride_one_cases_with_fewer_outputs() -> std::result::Result<(), KernelError> {
+        let by_taps = |x, w| Ok::<_, KernelError>(ConvShape::new(x, w, geometry(3, 1, 1, 1))?.by_taps());
+        assert!(by_taps([4, 6, 8, 7], [4, 6, 3, 3])?);
+        assert!(
+            !by_taps([1, 3, 7, 9], [5, 3, 3, 3])?,
+            "more outputs than inputs: im2col"
+        );
+        assert!(
+            !ConvShape::new([4, 3, 9, 7], [2, 3, 3, 3], geometry(3, 2, 1, 1))?.by_taps(),
+            "stride 2"
+        );
+        Ok(())
     }
 
     #[test]

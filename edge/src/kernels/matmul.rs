@@ -20,12 +20,27 @@ impl<'a> MatRef<'a> {
     /// # Panics
     /// If the slice is too short for it.
     pub(super) fn strided(data: &'a [f32], rows: usize, cols: usize, row_stride: usize) -> Self {
+        Self::with_strides(data, rows, cols, row_stride, 1)
+    }
+
+    /// A `rows x cols` matrix whose element (i, j) is
+    /// `data[i * row_stride + j * col_stride]`.
+    ///
+    /// # Panics
+    /// If the slice is too short for it.
+    pub(super) fn with_strides(
+        data: &'a [f32],
+        rows: usize,
+        cols: usize,
+        row_stride: usize,
+        col_stride: usize,
+    ) -> Self {
         let m = Self {
             data,
             rows,
             cols,
             row_stride,
-            col_stride: 1,
+            col_stride,
         };
         assert!(m.span() <= data.len(), "matrix view past the end of its slice");
         m

@@ -179,7 +179,8 @@ impl Segmenter {
             (1, net::IN_CHANNELS, net::INPUT, net::INPUT),
             &self.device,
         )?;
-        let logits: Vec<f32> = self.net.forward_t(&x, false)?.flatten_all()?.to_vec1()?;
+        let logits =
+            crate::kernels::on_pool(|| self.net.forward_t(&x, false)?.flatten_all()?.to_vec1::<f32>())?;
         let side = net::OUTPUT as u32;
         let up = resize::plane(&logits, side, side, window.w, window.h);
         let mask = GrayImage::from_vec(

@@ -226,13 +226,10 @@ impl Trainer {
                 match_priors(&self.priors, &boxes, MATCH_IOU)
             })
             .collect();
-        let (ssd, adam) = (&self.ssd, &mut self.adam);
-        crate::kernels::on_pool(|| {
-            let (loc, conf) = ssd.forward_t(&x, norm == RoundNorm::Batch)?;
-            let loss = multibox_loss(&loc, &conf, &targets)?;
-            adam.backward_step(&loss)?;
-            loss.to_scalar::<f32>()
-        })
+        let (loc, conf) = self.ssd.forward_t(&x, norm == RoundNorm::Batch)?;
+        let loss = multibox_loss(&loc, &conf, &targets)?;
+        self.adam.backward_step(&loss)?;
+        loss.to_scalar::<f32>()
     }
 
     /// One online round: a step on [`online_batch`] of `frame` and its box,

@@ -121,6 +121,18 @@ impl ConvShape {
         }
     }
 
+    /// Output rows `rows` of one image's output gradient `dy`, as an
+    /// `out_channels x pixels` view.
+    fn band_gradient<'a>(&self, dy: &'a [f32], rows: &Range<usize>) -> MatRef<'a> {
+        let pixels = rows.len() * self.out_width;
+        MatRef::strided(
+            &dy[rows.start * self.out_width..],
+            self.out_channels,
+            pixels,
+            self.out_plane(),
+        )
+    }
+
     /// The unfolded input of output rows `rows` of image `x`, as a
     /// `unfolded_rows x pixels` matrix: a view of `x` for pointwise
     /// convolutions, else unfolded into `scratch`.
@@ -236,12 +248,7 @@ impl ConvKernel for ConvShape {
             .for_each_init(Vec::new, |scratch, (dx, dy)| {
                 for band in self.bands(rows) {
                     let pixels = band.len() * self.out_width;
-                    let dy = MatRef::strided(
-                        &dy[band.start * self.out_width..],
-                        self.out_channels,
-                        pixels,
-                        self.out_plane(),
-                    );
+                    let dy = self.band_gradient(dy, &band);
                     if self.pointwise() {
                         let dx = &mut dx[band.start * self.width..];
                         matmul(dx, self.in_plane(), weights_t, dy, false, parallelism);
@@ -263,35 +270,46 @@ impl ConvKernel for ConvShape {
             });
     }
 
-    /// `dw` = the weight gradient of `dy`; one partial sum per image, added
-    /// in image order so that the result does not depend on scheduling.
+    /// `dw` = the weight gradient of `dy`, from [`ConvShape::partial_weight_grads`].
     fn weight_grad(&self, x: &[f32], dy: &[f32], dw: &mut [f32]) {
         if self.by_taps() {
             return self.weight_grad_by_taps(x, dy, dw);
         }
         let rows = self.band_rows(1);
         let parallelism = parallelism_for(self.batch);
-        let mut partials = vec![0.0; self.batch * dw.len()];
-        partials
-            .par_chunks_mut(dw.len())
-            .zip(x.par_chunks(self.channels * self.in_plane()))
-            .zip(dy.par_chunks(self.out_channels * self.out_plane()))
-            .for_each_init(Vec::new, |scratch, ((dw, x), dy)| {
-                for (i, band) in self.bands(rows).enumerate() {
-                    let pixels = band.len() * self.out_width;
-                    let dy = MatRef::strided(
-                        &dy[band.start * self.out_width..],
-                        self.out_channels,
-                        pixels,
-                        self.out_plane(),
-                    );
-                    let cols = self.columns(x, band, scratch);
-                    matmul(dw, self.unfolded_rows(), dy, cols.t(), i > 0, parallelism);
-                }
-            });
+        let partials = self.partial_weight_grads(x, dy, dw.len(), |scratch: &mut Vec<f32>, dw, x, dy| {
+            for (i, band) in self.bands(rows).enumerate() {
+                let dy = self.band_gradient(dy, &band);
+                let cols = self.columns(x, band, scratch);
+                matmul(dw, self.unfolded_rows(), dy, cols.t(), i > 0, parallelism);
+            }
+        });
         for partial in partials.chunks(dw.len()) {
             dw.iter_mut().zip(partial).for_each(|(d, p)| *d += p);
         }
+    }
+}
+
+impl ConvShape {
+    /// One weight gradient of `len` elements per image, each filled by
+    /// `fill(scratch, partial, x_n, dy_n)` from the image's input and output
+    /// gradient, images spread over rayon's pool: partial sums for the caller
+    /// to add in image order, so that the result does not depend on
+    /// scheduling.
+    pub(super) fn partial_weight_grads<S: Default>(
+        &self,
+        x: &[f32],
+        dy: &[f32],
+        len: usize,
+        fill: impl Fn(&mut S, &mut [f32], &[f32], &[f32]) + Sync + Send,
+    ) -> Vec<f32> {
+        let mut partials = vec![0.0; self.batch * len];
+        partials
+            .par_chunks_mut(len)
+            .zip(x.par_chunks(self.channels * self.in_plane()))
+            .zip(dy.par_chunks(self.out_channels * self.out_plane()))
+            .for_each_init(S::default, |scratch, ((dw, x), dy)| fill(scratch, dw, x, dy));
+        partials
     }
 }
 

@@ -157,33 +157,27 @@ impl ConvShape {
             });
     }
 
-    /// `dw` = the weight gradient of `dy`; one partial sum per image, tap
-    /// after tap (each tap's `O x C` block contiguous, not `k^2` apart as in
-    /// `dw`), added in image order so that the result does not depend on
-    /// scheduling.
+    /// `dw` = the weight gradient of `dy`, from
+    /// [`ConvShape::partial_weight_grads`] laid out tap after tap (each tap's
+    /// `O x C` block contiguous, not `k^2` apart as in `dw`).
     pub(super) fn weight_grad_by_taps(&self, x: &[f32], dy: &[f32], dw: &mut [f32]) {
         let columns = self.grid_columns();
         let (taps, block) = (self.taps(), self.out_channels * self.channels);
         let parallelism = parallelism_for(self.batch);
-        let mut partials = vec![0.0; self.batch * dw.len()];
-        partials
-            .par_chunks_mut(dw.len())
-            .zip(x.par_chunks(self.channels * self.in_plane()))
-            .zip(dy.par_chunks(self.out_channels * self.out_plane()))
-            .for_each_init(Scratch::default, |scratch, ((dw, x), dy)| {
-                let padded = self.pad(x, &mut scratch.input);
-                let dy = MatRef::new(self.spread(dy, &mut scratch.grid), self.out_channels, columns);
-                for (t, dw_t) in dw.chunks_mut(block).enumerate() {
-                    matmul(
-                        dw_t,
-                        self.channels,
-                        dy,
-                        self.tap_input(padded, t).t(),
-                        false,
-                        parallelism,
-                    );
-                }
-            });
+        let partials = self.partial_weight_grads(x, dy, dw.len(), |scratch: &mut Scratch, dw, x, dy| {
+            let padded = self.pad(x, &mut scratch.input);
+            let dy = MatRef::new(self.spread(dy, &mut scratch.grid), self.out_channels, columns);
+            for (t, dw_t) in dw.chunks_mut(block).enumerate() {
+                matmul(
+                    dw_t,
+                    self.channels,
+                    dy,
+                    self.tap_input(padded, t).t(),
+                    false,
+                    parallelism,
+                );
+            }
+        });
         for partial in partials.chunks(dw.len()) {
             for (t, partial) in partial.chunks(block).enumerate() {
                 dw[t..]

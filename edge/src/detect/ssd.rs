@@ -367,7 +367,7 @@ impl Ssd {
         self.config
     }
 
-    /// `x` (N, 3, S, S), normalised ([`super::detector::normalise`]) ->
+    /// `x` (N, 3, S, S), normalised ([`super::detector::input_tensor`]) ->
     /// box offsets (N, P, 4) and class logits (N, P, [`NUM_CLASSES`]) for
     /// the P priors. `train` selects BatchNorm's batch statistics (and
     /// updates its running ones).

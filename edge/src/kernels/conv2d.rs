@@ -11,7 +11,7 @@
 //!
 //! Pointwise convolutions (1x1, stride 1, no padding) skip the unfolding:
 //! the image already is `cols`; other stride-1 convolutions avoid it too, as
-//! sums of shifted products ([`taps`]).
+//! sums of shifted products (submodule `taps`).
 
 use super::conv_op::{self, ConvKernel};
 use super::matmul::{matmul, matmul_unchecked, parallelism_for, MatRef};

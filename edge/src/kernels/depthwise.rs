@@ -2,7 +2,7 @@
 //! channel, the building block of MobileNet-style backbones), which candle
 //! runs as one small convolution per channel. Here each (image, channel)
 //! plane is one task of direct loops over the runs of
-//! [`ConvShape::for_each_run`] for a one-channel image; stride-1 runs are
+//! `ConvShape::for_each_run` for a one-channel image; stride-1 runs are
 //! contiguous and vectorise.
 
 use super::conv2d::ConvShape;

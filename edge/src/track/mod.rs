@@ -1,10 +1,10 @@
 //! Single-target tracking: the [`Tracker`] interface, Median Flow as its
-//! first implementation, and the contract's scripted user ([`replay`]).
+//! first implementation, and the contract's scripted user ([`mod@replay`]).
 //!
 //! - [`pyramid`]: grey conversion and the Gaussian pyramid, built once per frame;
 //! - [`lucas_kanade`]: sparse pyramidal optical flow;
 //! - [`median_flow`]: the Median Flow tracker;
-//! - [`replay`]: a sequence replayed through any tracker with the paper's clicker.
+//! - [`mod@replay`]: a sequence replayed through any tracker with the paper's clicker.
 
 pub mod lucas_kanade;
 pub mod median_flow;

@@ -80,7 +80,7 @@ pub fn resized(sample: &Sample, side: u32) -> Sample {
 /// A random crop of 10 % to 100 % of the area with aspect ratio 0.6 to 1.67
 /// (SSD-TensorFlow's ranges) that keeps [`MIN_COVERED`] of every box, the
 /// boxes clipped to it. Without boxes any such crop is valid; when none is
-/// found in [`CROP_TRIES`] tries, the sample is left whole.
+/// found in `CROP_TRIES` (50) tries, the sample is left whole.
 pub fn random_crop(sample: &Sample, rng: &mut impl Rng) -> Sample {
     match crop_region(sample, rng) {
         Some((crop, boxes)) => Sample {

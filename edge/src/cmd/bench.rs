@@ -33,7 +33,8 @@ pub struct Args {
     /// in one build.
     #[arg(long)]
     reference_ops: bool,
-    /// Time inference only (train_step_ms and snapshot_ms are null): for
+    /// Time inference only (train_step_ms, round_frozen_ms and snapshot_ms
+    /// are null): for
     /// the forward speed of networks too slow to train here.
     #[arg(long)]
     infer_only: bool,
@@ -80,7 +81,9 @@ pub(super) fn median_ms(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>)
     Ok(ms[ms.len() / 2])
 }
 
-/// Times an online round (batch of 4 at the input size; `batch_ms` of it
+/// Times an online round (batch of 4 at the input size, BatchNorm in
+/// training mode as issue 5's comparison with PyTorch; `round_frozen_ms`
+/// the product's round, with BatchNorm's statistics fixed; `batch_ms` of it
 /// builds and augments the batch, `batch_720_ms` the same from a 720 x 720
 /// frame), inference on one frame, taking a weight snapshot to publish, a
 /// click on a 720 x 720 frame through the shipped segmenter (null without
@@ -135,6 +138,13 @@ fn measure(args: Args) -> anyhow::Result<()> {
     let train_step_ms = (!args.infer_only)
         .then(|| median_ms(args.iters, || Ok(trainer.round(&frame, target).map(drop)?)))
         .transpose()?;
+    // The product's round: BatchNorm's statistics fixed (`RoundNorm::Frozen`).
+    let round_frozen_ms = (!args.infer_only)
+        .then(|| {
+            let mut frozen = Trainer::new(config, &device, AdamParams::default(), 1)?;
+            median_ms(args.iters, || Ok(frozen.round(&frame, target).map(drop)?))
+        })
+        .transpose()?;
     let detector = trainer.snapshot()?;
     let infer_ms = median_ms(args.iters, || Ok(detector.detect(&frame).map(drop)?))?;
     let snapshot_ms = (!args.infer_only)
@@ -174,6 +184,7 @@ fn measure(args: Args) -> anyhow::Result<()> {
         "model": config.name(),
         "device": args.device,
         "train_step_ms": train_step_ms,
+        "round_frozen_ms": round_frozen_ms,
         "infer_ms": infer_ms,
         "segment_ms": segment_ms,
         "track_ms": track_ms,

@@ -34,8 +34,7 @@ pub struct Args {
     #[arg(long)]
     reference_ops: bool,
     /// Time inference only (train_step_ms, round_frozen_ms and snapshot_ms
-    /// are null): for
-    /// the forward speed of networks too slow to train here.
+    /// are null): for the forward speed of networks too slow to train here.
     #[arg(long)]
     infer_only: bool,
     /// Time each operation alone instead (conv2d, depthwise, max-pool,

@@ -121,6 +121,27 @@ impl ConvShape {
         }
     }
 
+    /// One weight gradient of `len` elements per image, each filled by
+    /// `fill(scratch, partial, x_n, dy_n)` from the image's input and output
+    /// gradient, images spread over rayon's pool: partial sums for the caller
+    /// to add in image order, so that the result does not depend on
+    /// scheduling.
+    pub(super) fn partial_weight_grads<S: Default>(
+        &self,
+        x: &[f32],
+        dy: &[f32],
+        len: usize,
+        fill: impl Fn(&mut S, &mut [f32], &[f32], &[f32]) + Sync + Send,
+    ) -> Vec<f32> {
+        let mut partials = vec![0.0; self.batch * len];
+        partials
+            .par_chunks_mut(len)
+            .zip(x.par_chunks(self.channels * self.in_plane()))
+            .zip(dy.par_chunks(self.out_channels * self.out_plane()))
+            .for_each_init(S::default, |scratch, ((dw, x), dy)| fill(scratch, dw, x, dy));
+        partials
+    }
+
     /// Output rows `rows` of one image's output gradient `dy`, as an
     /// `out_channels x pixels` view.
     fn band_gradient<'a>(&self, dy: &'a [f32], rows: &Range<usize>) -> MatRef<'a> {
@@ -207,7 +228,8 @@ impl ConvKernel for ConvShape {
         [self.batch, self.out_channels, self.out_height, self.out_width]
     }
 
-    /// `y = conv(x, w)`; tasks are (image, band) pairs (by taps: images).
+    /// `y = conv(x, w)`; tasks are (image, band) pairs. This and both
+    /// gradients run by taps instead where [`ConvShape::by_taps`] says so.
     fn forward(&self, x: &[f32], w: &[f32], y: &mut [f32]) {
         if self.by_taps() {
             return self.forward_by_taps(x, w, y);
@@ -234,7 +256,6 @@ impl ConvKernel for ConvShape {
     }
 
     /// `dx` (zeroed) += the input gradient of `dy`; one task per image.
-    /// [`ConvShape::by_taps`] picks the path of all three passes.
     fn input_grad(&self, dy: &[f32], w: &[f32], dx: &mut [f32]) {
         if self.by_taps() {
             return self.input_grad_by_taps(dy, w, dx);
@@ -287,29 +308,6 @@ impl ConvKernel for ConvShape {
         for partial in partials.chunks(dw.len()) {
             dw.iter_mut().zip(partial).for_each(|(d, p)| *d += p);
         }
-    }
-}
-
-impl ConvShape {
-    /// One weight gradient of `len` elements per image, each filled by
-    /// `fill(scratch, partial, x_n, dy_n)` from the image's input and output
-    /// gradient, images spread over rayon's pool: partial sums for the caller
-    /// to add in image order, so that the result does not depend on
-    /// scheduling.
-    pub(super) fn partial_weight_grads<S: Default>(
-        &self,
-        x: &[f32],
-        dy: &[f32],
-        len: usize,
-        fill: impl Fn(&mut S, &mut [f32], &[f32], &[f32]) + Sync + Send,
-    ) -> Vec<f32> {
-        let mut partials = vec![0.0; self.batch * len];
-        partials
-            .par_chunks_mut(len)
-            .zip(x.par_chunks(self.channels * self.in_plane()))
-            .zip(dy.par_chunks(self.out_channels * self.out_plane()))
-            .for_each_init(S::default, |scratch, ((dw, x), dy)| fill(scratch, dw, x, dy));
-        partials
     }
 }
 
@@ -368,10 +366,11 @@ mod tests {
     }
 
     /// Input dims, output channels and geometry of the cases: odd sides,
-    /// stride 2, padding, dilation, pointwise, batch 1 and 4; stride-1
-    /// cases with fewer outputs than inputs run by taps, the others by im2col. (Candle's
-    /// input gradient has the wrong width where a stride-2 convolution
-    /// drops a different number of rows and columns, so the cases avoid it.)
+    /// stride 2, padding, dilation, pointwise, batch 1 and 4; stride-1 cases
+    /// with fewer outputs than inputs run by taps, the others by im2col.
+    /// (Candle's input gradient has the wrong width where a stride-2
+    /// convolution drops a different number of rows and columns, so the
+    /// cases avoid it.)
     fn cases() -> Vec<([usize; 4], usize, ConvGeometry)> {
         vec![
             ([1, 3, 7, 9], 5, geometry(3, 1, 1, 1)),

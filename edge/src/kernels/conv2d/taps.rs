@@ -85,11 +85,16 @@ impl ConvShape {
         )
     }
 
-    /// Image `x (C, H, W)` zero-padded into `scratch`.
+    /// Image `x (C, H, W)` zero-padded into `scratch`. A scratch buffer
+    /// serves one convolution's images only, so its border, zeroed when it
+    /// is first sized, stays zero: each image overwrites the interior alone.
     fn pad<'a>(&self, x: &[f32], scratch: &'a mut Vec<f32>) -> &'a [f32] {
         let (plane, wp, p) = (self.padded_plane(), self.padded_width(), self.geometry.padding);
-        let padded = sized(scratch, self.channels * plane);
-        padded.fill(0.0);
+        if scratch.len() != self.channels * plane {
+            scratch.clear();
+            scratch.resize(self.channels * plane, 0.0);
+        }
+        let padded = scratch.as_mut_slice();
         for (dst, src) in padded.chunks_mut(plane).zip(x.chunks(self.in_plane())) {
             for (dst, src) in dst[p * wp + p..].chunks_mut(wp).zip(src.chunks(self.width)) {
                 dst[..self.width].copy_from_slice(src);

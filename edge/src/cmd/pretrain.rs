@@ -121,11 +121,11 @@ fn detector(args: DetectorArgs) -> anyhow::Result<()> {
         args.steps, args.batch, args.lr, args.scene_size, args.seed
     );
     let start = trainer.adam().steps();
-    let bar = super::progress::bar(
+    let bar = super::progress::resumed_bar(
         args.steps,
+        start,
         "pretrain {bar:40} {pos}/{len} steps, loss {msg}, {per_sec}, eta {eta}",
-    )?
-    .with_position(start);
+    )?;
     // Loss averaged over recent steps: single batches are noisy.
     let mut smoothed = None;
     for step in start..args.steps {

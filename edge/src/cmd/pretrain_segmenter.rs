@@ -52,11 +52,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         Pretrainer::new(&device, args.seed)?
     };
-    let bar = super::progress::bar(
+    let bar = super::progress::resumed_bar(
         args.steps,
+        trainer.steps(),
         "segmenter [{bar:40}] {pos}/{len} steps, loss {msg}, {per_sec}, eta {eta}",
-    )?
-    .with_position(trainer.steps());
+    )?;
     // Mean loss since the last checkpoint: single batches are noisy.
     let (mut sum, mut count, mut last) = (0f64, 0u64, None);
     while trainer.steps() < args.steps {

@@ -22,6 +22,16 @@ pub fn bar(len: u64, template: &str) -> anyhow::Result<ProgressBar> {
     Ok(bar)
 }
 
+/// [`bar`] for a resumed run with `done` of its `len` steps behind it: its
+/// rate and ETA count only the steps from here (indicatif would take the
+/// jump to `done` for work done in no time).
+pub fn resumed_bar(len: u64, done: u64, template: &str) -> anyhow::Result<ProgressBar> {
+    let bar = bar(len, template)?;
+    bar.set_position(done);
+    bar.reset_eta();
+    Ok(bar)
+}
+
 /// A "terminal" that prints the bar's text as whole lines, at most every
 /// [`LOG_EVERY`], and ignores cursor movements.
 #[derive(Debug, Default)]

@@ -44,7 +44,22 @@ impl PriorConfig {
     /// 300 px input, ratios {2} on the first and last two maps, {2, 3} elsewhere:
     /// 8732 boxes.
     pub fn ssd300() -> Self {
-        let sizes = [30.0, 60.0, 111.0, 162.0, 213.0, 264.0, 315.0];
+        Self::ssd300_maps([30.0, 60.0, 111.0, 162.0, 213.0, 264.0, 315.0])
+    }
+
+    /// SSD300's maps and ratios with boxes from 12 px of the 300 px input
+    /// (12, 24, 48, 96, 160, 230, and 300 for the last extra box), for
+    /// targets seen from altitude: on the built-in test phases SSD300's
+    /// sizes fit 20 % (car-chaser) and 0 % (person-finder) of the targets at
+    /// the matching IoU, these 34 % and 11 % (`inspect --seq`), with the same
+    /// number of boxes and head shapes.
+    pub fn small_targets() -> Self {
+        Self::ssd300_maps([12.0, 24.0, 48.0, 96.0, 160.0, 230.0, 300.0])
+    }
+
+    /// SSD300's six maps and ratios with box sizes `sizes` (pixels of a 300 px
+    /// input; the last one only sets the extra square box of the last map).
+    fn ssd300_maps(sizes: [f64; 7]) -> Self {
         let maps = [38, 19, 10, 5, 3, 1];
         let layers = maps
             .iter()
@@ -141,12 +156,17 @@ mod tests {
     use super::*;
 
     #[test]
-    fn ssd300_has_8732_boxes() {
-        let config = PriorConfig::ssd300();
-        let per_cell: Vec<usize> = config.layers.iter().map(PriorLayer::boxes_per_cell).collect();
-        assert_eq!(per_cell, [4, 6, 6, 6, 4, 4]);
-        assert_eq!(config.count(), 8732);
-        assert_eq!(config.generate().len(), 8732);
+    fn ssd300_and_small_targets_have_8732_boxes() {
+        for (config, smallest) in [
+            (PriorConfig::ssd300(), 30.0),
+            (PriorConfig::small_targets(), 12.0),
+        ] {
+            let per_cell: Vec<usize> = config.layers.iter().map(PriorLayer::boxes_per_cell).collect();
+            assert_eq!(per_cell, [4, 6, 6, 6, 4, 4]);
+            assert_eq!(config.count(), 8732);
+            assert_eq!(config.generate().len(), 8732);
+            assert!((config.layers[0].scale * 300.0 - smallest).abs() < 1e-9);
+        }
     }
 
     #[test]

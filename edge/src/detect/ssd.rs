@@ -84,8 +84,9 @@ pub enum SsdConfig {
     Ssd300Vgg16,
     /// The CPU default: 300 x 300 input, a dense VGG-style stack of 3x3
     /// convolutions with BatchNorm, 16 to 256 channels, stride-2
-    /// convolutions to the same six maps as SSD300 (38, 19, 10, 5, 3, 1) and
-    /// SSD300's default boxes. Dense rather than depthwise because candle
+    /// convolutions to the same six maps as SSD300 (38, 19, 10, 5, 3, 1) with
+    /// SSD300's ratios and smaller boxes, from 12 px
+    /// ([`PriorConfig::small_targets`]). Dense rather than depthwise because candle
     /// runs grouped convolutions one group at a time; 1.84 M
     /// parameters and 0.44 G multiply-adds per image ([`Ssd::macs`]).
     Light,
@@ -126,7 +127,8 @@ impl SsdConfig {
     /// The default boxes, one layer per [`Layer::Source`].
     pub fn priors(&self) -> PriorConfig {
         match self {
-            SsdConfig::Ssd300Vgg16 | SsdConfig::Light => PriorConfig::ssd300(),
+            SsdConfig::Ssd300Vgg16 => PriorConfig::ssd300(),
+            SsdConfig::Light => PriorConfig::small_targets(),
             SsdConfig::Tiny => PriorConfig::regular(&TINY_MAPS, 0.2, 0.9),
         }
     }

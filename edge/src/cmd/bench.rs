@@ -140,7 +140,8 @@ fn measure(args: Args) -> anyhow::Result<()> {
     // The product's round: BatchNorm's statistics fixed (`RoundNorm::Frozen`).
     let round_frozen_ms = (!args.infer_only)
         .then(|| {
-            let mut frozen = Trainer::new(config, &device, AdamParams::default(), 1)?;
+            let mut frozen =
+                Trainer::new(config, &device, AdamParams::default(), 1)?.with_round_norm(RoundNorm::Frozen);
             median_ms(args.iters, || Ok(frozen.round(&frame, target).map(drop)?))
         })
         .transpose()?;

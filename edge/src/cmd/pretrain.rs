@@ -88,18 +88,24 @@ fn detector(args: DetectorArgs) -> anyhow::Result<()> {
         lr: args.lr,
         ..AdamParams::default()
     };
-    let mut trainer = if args.resume {
-        let trainer = checkpoint::load_trainer(&args.out, &device, params, args.seed)
-            .with_context(|| format!("resuming from {}", args.out.display()))?;
+    // A resumed run's weights come from the earlier command too, whose
+    // settings (the learning rate) may differ: its source is kept.
+    let (mut trainer, earlier) = if args.resume {
+        let resuming = || format!("resuming from {}", args.out.display());
+        let earlier = checkpoint::read_metadata(&args.out)
+            .with_context(resuming)?
+            .source;
+        let trainer =
+            checkpoint::load_trainer(&args.out, &device, params, args.seed).with_context(resuming)?;
         anyhow::ensure!(
             trainer.config() == config,
             "{} holds {}, not {config}",
             args.out.display(),
             trainer.config()
         );
-        trainer
+        (trainer, Some(earlier))
     } else {
-        Trainer::new(config, &device, params, args.seed)?
+        (Trainer::new(config, &device, params, args.seed)?, None)
     };
     let voc = args
         .voc
@@ -116,11 +122,16 @@ fn detector(args: DetectorArgs) -> anyhow::Result<()> {
         scene_size: args.scene_size,
         voc,
     };
-    let source = format!(
+    let start = trainer.adam().steps();
+    let command = format!(
         "clickbait-edge pretrain detector --model {config} --steps {} --batch {} --lr {} --scene-size {} --seed {}{voc_note}",
         args.steps, args.batch, args.lr, args.scene_size, args.seed
     );
-    let start = trainer.adam().steps();
+    let source = match earlier {
+        Some(earlier) if start >= args.steps => earlier,
+        Some(earlier) => format!("{earlier}, then {command} --resume"),
+        None => command,
+    };
     let bar = super::progress::resumed_bar(
         args.steps,
         start,

@@ -12,24 +12,30 @@ pub const LOG_EVERY: Duration = Duration::from_secs(30);
 
 /// A bar of `len` steps drawn with `template` (indicatif's syntax) on stderr.
 pub fn bar(len: u64, template: &str) -> anyhow::Result<ProgressBar> {
-    let bar = ProgressBar::new(len).with_style(ProgressStyle::with_template(template)?);
-    if !std::io::stderr().is_terminal() {
-        bar.set_draw_target(ProgressDrawTarget::term_like_with_hz(
-            Box::new(LogLines::default()),
-            1,
-        ));
-    }
-    Ok(bar)
+    Ok(ProgressBar::with_draw_target(Some(len), stderr_target())
+        .with_style(ProgressStyle::with_template(template)?))
 }
 
 /// [`bar`] for a resumed run with `done` of its `len` steps behind it: its
 /// rate and ETA count only the steps from here (indicatif would take the
-/// jump to `done` for work done in no time).
+/// jump to `done` for work done in no time). It is hidden until then, so
+/// that not even its first line shows that rate.
 pub fn resumed_bar(len: u64, done: u64, template: &str) -> anyhow::Result<ProgressBar> {
-    let bar = bar(len, template)?;
+    let bar = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::hidden())
+        .with_style(ProgressStyle::with_template(template)?);
     bar.set_position(done);
     bar.reset_eta();
+    bar.set_draw_target(stderr_target());
     Ok(bar)
+}
+
+/// stderr: a terminal, or [`LogLines`] when it is not one.
+fn stderr_target() -> ProgressDrawTarget {
+    if std::io::stderr().is_terminal() {
+        ProgressDrawTarget::stderr()
+    } else {
+        ProgressDrawTarget::term_like_with_hz(Box::new(LogLines::default()), 1)
+    }
 }
 
 /// A "terminal" that prints the bar's text as whole lines, at most every

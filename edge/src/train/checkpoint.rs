@@ -18,8 +18,8 @@ use std::collections::HashMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 
-/// Version of the sidecar's layout.
-pub const FORMAT: u32 = 1;
+/// Version of the sidecar's layout (2 added [`Metadata::priors_fnv1a`]).
+pub const FORMAT: u32 = 2;
 
 /// The sidecar.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -28,6 +28,10 @@ pub struct Metadata {
     pub format: u32,
     /// The network's configuration name ([`SsdConfig::name`]).
     pub config: String,
+    /// FNV-1a hash of the configuration's default boxes, hex: the box offsets
+    /// the weights predict are relative to them, so weights trained for
+    /// another layout of the same configuration name must not load.
+    pub priors_fnv1a: String,
     /// Online rounds trained.
     pub rounds: u64,
     /// Where the weights come from (free text: a command, a checkpoint).
@@ -66,6 +70,18 @@ fn fnv1a(bytes: &[u8]) -> String {
         (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
     });
     format!("{hash:016x}")
+}
+
+/// [`Metadata::priors_fnv1a`] of `config` in this build.
+pub fn priors_fnv1a(config: SsdConfig) -> String {
+    let bytes: Vec<u8> = config
+        .priors()
+        .generate()
+        .iter()
+        .flatten()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    fnv1a(&bytes)
 }
 
 /// Writes `tensors` to a temporary file next to `path`; returns it and the hash.
@@ -132,6 +148,7 @@ fn write(
     let meta = Metadata {
         format: FORMAT,
         config: trainer.config().name().to_string(),
+        priors_fnv1a: priors_fnv1a(trainer.config()),
         rounds: trainer.rounds(),
         source: source.to_string(),
         weights_fnv1a,
@@ -152,15 +169,28 @@ fn write(
 pub fn read_metadata(path: &Path) -> Result<Metadata, CheckpointError> {
     let side = sidecar_path(path);
     let text = fs::read_to_string(&side).map_err(FileError::io(&side))?;
-    let meta: Metadata = serde_json::from_str(&text)
-        .map_err(|e| FileError::invalid(&side, format!("not a checkpoint sidecar: {e}")))?;
-    if meta.format != FORMAT {
+    let not_sidecar =
+        |e: serde_json::Error| FileError::invalid(&side, format!("not a checkpoint sidecar: {e}"));
+    // The format first: an older sidecar lacks fields, which is not corruption.
+    #[derive(Deserialize)]
+    struct Format {
+        format: u32,
+    }
+    let Format { format } = serde_json::from_str(&text).map_err(not_sidecar)?;
+    if format == 1 {
         return Err(FileError::invalid(
             &side,
-            format!("format {} (this build reads {FORMAT})", meta.format),
+            "format 1, written before sidecars recorded the default boxes, which have changed since: \
+             pretrain again (or train online from the shipped models/ssd-light.safetensors)",
         ));
     }
-    Ok(meta)
+    if format != FORMAT {
+        return Err(FileError::invalid(
+            &side,
+            format!("format {format} (this build reads {FORMAT})"),
+        ));
+    }
+    serde_json::from_str(&text).map_err(not_sidecar)
 }
 
 /// Reads a tensor file whose hash must be `hash`.
@@ -193,6 +223,12 @@ pub fn load_trainer(
     let side = sidecar_path(path);
     let config = SsdConfig::from_name(&meta.config)
         .ok_or_else(|| FileError::invalid(&side, format!("unknown configuration {:?}", meta.config)))?;
+    if meta.priors_fnv1a != priors_fnv1a(config) {
+        return Err(FileError::invalid(
+            &side,
+            format!("trained for other default boxes than this build's {config}"),
+        ));
+    }
     let weights = read_tensors(path, &meta.weights_fnv1a, device)?;
     let moments = match &meta.optimizer {
         Some(opt) => Some((
@@ -334,11 +370,29 @@ mod tests {
         fs::write(&path, &good).unwrap();
         let side = sidecar_path(&path);
         let text = fs::read_to_string(&side).unwrap();
-        fs::write(&side, text.replace("ssd-light", "ssd300-vgg16")).unwrap();
+        let light = priors_fnv1a(SsdConfig::Light);
+        let vgg = priors_fnv1a(SsdConfig::Ssd300Vgg16);
+        fs::write(
+            &side,
+            text.replace("ssd-light", "ssd300-vgg16").replace(&light, &vgg),
+        )
+        .unwrap();
         let err = load_detector(&path, &dev).unwrap_err().to_string();
         assert!(err.contains("does not fit ssd300-vgg16"), "{err}");
 
-        fs::write(&side, "{\"format\": 1}").unwrap();
+        // The right configuration name, trained for another box layout.
+        fs::write(&side, text.replace(&light, &vgg)).unwrap();
+        let err = load_detector(&path, &dev).unwrap_err().to_string();
+        assert!(err.contains("other default boxes"), "{err}");
+
+        // A sidecar from before the layout was recorded.
+        let old = text.replace("\"format\": 2", "\"format\": 1");
+        assert_ne!(old, text);
+        fs::write(&side, old).unwrap();
+        let err = load_detector(&path, &dev).unwrap_err().to_string();
+        assert!(err.contains("format 1"), "{err}");
+
+        fs::write(&side, "{\"format\": 2}").unwrap();
         assert!(load_detector(&path, &dev)
             .unwrap_err()
             .to_string()

@@ -44,23 +44,30 @@ pub fn serve(device: &Device) -> bool {
 /// returns its result. The kernels' parallel loops then start from a pool
 /// worker; from any other thread each loop is handed to the pool and waited
 /// for, a sleep and a wake-up per op, which cost a 300 x 300 inference of the
-/// light SSD 2.2 ms of 11 on this project's 2-core machine.
+/// light SSD 2.2 ms of 11 on this project's 2-core machine. Inside
+/// [`with_reference_ops`], `f` uses candle's ops on the worker too.
 pub fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
-    rayon::scope(|_| f())
+    let reference = REFERENCE_OPS.get();
+    rayon::scope(|_| with_reference_setting(reference, f))
 }
 
 /// Runs `f` with candle's own ops on every device, on this thread: for the
 /// tests and benchmarks that compare the kernels with them. Forward passes
 /// record which op they used, so backward passes follow without the switch.
 pub fn with_reference_ops<T>(f: impl FnOnce() -> T) -> T {
-    /// Restores the previous setting, even if `f` panics.
+    with_reference_setting(true, f)
+}
+
+/// Runs `f` with [`REFERENCE_OPS`] set to `reference` on this thread, and
+/// restores the previous setting afterwards, even if `f` panics.
+fn with_reference_setting<T>(reference: bool, f: impl FnOnce() -> T) -> T {
     struct Restore(bool);
     impl Drop for Restore {
         fn drop(&mut self) {
             REFERENCE_OPS.set(self.0);
         }
     }
-    let _restore = Restore(REFERENCE_OPS.replace(true));
+    let _restore = Restore(REFERENCE_OPS.replace(reference));
     f()
 }
 
@@ -311,6 +318,14 @@ mod tests {
                 loss.to_scalar::<f32>()
             })
             .collect()
+    }
+
+    #[test]
+    fn work_moved_onto_the_pool_keeps_the_choice_of_ops() {
+        let reference_on_pool = || super::on_pool(|| super::REFERENCE_OPS.get());
+        assert!(!reference_on_pool());
+        assert!(super::with_reference_ops(reference_on_pool));
+        assert!(!super::REFERENCE_OPS.get(), "restored afterwards");
     }
 
     #[test]

@@ -100,6 +100,16 @@ pub fn set_weights(varmap: &VarMap, tensors: &HashMap<String, Tensor>) -> Result
     Ok(())
 }
 
+/// The logit above which a pixel is in the mask: probability 0.88 rather
+/// than 0.5. The paper's rule enlarges a box whose smaller side is under a
+/// tenth of the frame by 20 % on both sides, most targets here are that
+/// small, and a tight mask then gives the closer box: `segment --seq` mean
+/// box IoU on the seed-1 train phases rose from 0.670 / 0.678 (car-chaser /
+/// person-finder, logit 0) to 0.704 / 0.694 (logit 2, the best of -1 to 3),
+/// and on the ten test phases of seeds 1-5, not used to choose it, by 0.009
+/// to 0.064 on every one (issue 6's note of session 11).
+pub const MASK_LOGIT: f32 = 2.0;
+
 /// The network with its weights, ready for clicks.
 pub struct Segmenter {
     net: SegNet,
@@ -170,7 +180,7 @@ impl Segmenter {
     }
 
     /// The network's mask over `window`, at the window's native resolution:
-    /// the logits bilinearly upsampled, then thresholded at probability 0.5.
+    /// the logits bilinearly upsampled, then thresholded at [`MASK_LOGIT`].
     fn mask(&self, image: &RgbImage, window: &Window, click: (f64, f64)) -> Result<WindowMask, SegmentError> {
         let patch = click_map::crop_resized(image, window, net::INPUT);
         let planes = click_map::encode(&patch, window.to_input(click, net::INPUT));
@@ -186,7 +196,7 @@ impl Segmenter {
         let mask = GrayImage::from_vec(
             window.w,
             window.h,
-            up.iter().map(|&l| if l > 0.0 { 255 } else { 0 }).collect(),
+            up.iter().map(|&l| if l > MASK_LOGIT { 255 } else { 0 }).collect(),
         )
         .expect("the plane is window-sized");
         Ok(WindowMask {

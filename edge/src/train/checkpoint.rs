@@ -180,8 +180,8 @@ pub fn read_metadata(path: &Path) -> Result<Metadata, CheckpointError> {
     if format == 1 {
         return Err(FileError::invalid(
             &side,
-            "format 1, written before sidecars recorded the default boxes, which have changed since: \
-             pretrain again (or train online from the shipped models/ssd-light.safetensors)",
+            "format 1, from before sidecars recorded the default boxes (ssd-light's changed since): \
+             pretrain again, or start from the shipped models/ssd-light.safetensors",
         ));
     }
     if format != FORMAT {

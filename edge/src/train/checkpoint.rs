@@ -172,25 +172,22 @@ pub fn read_metadata(path: &Path) -> Result<Metadata, CheckpointError> {
     let not_sidecar =
         |e: serde_json::Error| FileError::invalid(&side, format!("not a checkpoint sidecar: {e}"));
     // The format first: an older sidecar lacks fields, which is not corruption.
-    #[derive(Deserialize)]
-    struct Format {
-        format: u32,
-    }
-    let Format { format } = serde_json::from_str(&text).map_err(not_sidecar)?;
-    if format == 1 {
+    let value: serde_json::Value = serde_json::from_str(&text).map_err(not_sidecar)?;
+    let format = value.get("format").and_then(serde_json::Value::as_u64);
+    if format == Some(1) {
         return Err(FileError::invalid(
             &side,
             "format 1, from before sidecars recorded the default boxes (ssd-light's changed since): \
              pretrain again, or start from the shipped models/ssd-light.safetensors",
         ));
     }
-    if format != FORMAT {
+    if let Some(other) = format.filter(|&f| f != u64::from(FORMAT)) {
         return Err(FileError::invalid(
             &side,
-            format!("format {format} (this build reads {FORMAT})"),
+            format!("format {other} (this build reads {FORMAT})"),
         ));
     }
-    serde_json::from_str(&text).map_err(not_sidecar)
+    serde_json::from_value(value).map_err(not_sidecar)
 }
 
 /// Reads a tensor file whose hash must be `hash`.

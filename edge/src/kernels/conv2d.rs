@@ -83,6 +83,46 @@ impl ConvShape {
             .map(move |start| start..(start + rows).min(height))
     }
 
+    /// For a stride-1 convolution, the convolution that maps its output
+    /// gradient to its input gradient: stride 1, input and output channels
+    /// swapped, padding `dilation (k - 1) - padding` (which restores the
+    /// input's sides). Run forwards by the weights of
+    /// [`ConvShape::flipped_transposed_weights`], it replaces a product and
+    /// a fold (col2im, `k^2` overlapping scatter-adds) by the forward pass's
+    /// unfold and a product with a `k^2` times longer inner dimension.
+    /// `None` for other strides, pointwise convolutions (no fold to save) and
+    /// paddings wider than the kernel's reach.
+    fn transposed(&self) -> Option<ConvShape> {
+        let g = self.geometry;
+        let reach = g.dilation * (g.kernel - 1);
+        (g.stride == 1 && !self.pointwise() && g.padding <= reach).then(|| ConvShape {
+            batch: self.batch,
+            channels: self.out_channels,
+            height: self.out_height,
+            width: self.out_width,
+            out_channels: self.channels,
+            out_height: self.height,
+            out_width: self.width,
+            geometry: ConvGeometry {
+                padding: reach - g.padding,
+                ..g
+            },
+        })
+    }
+
+    /// The weights `w (O, C, k, k)` as `(C, O, k, k)`, each kernel turned by
+    /// 180 degrees: `w'[c][o][i][j] = w[o][c][k-1-i][k-1-j]`.
+    fn flipped_transposed_weights(&self, w: &[f32]) -> Vec<f32> {
+        let (o, c, taps) = (self.out_channels, self.channels, self.geometry.kernel.pow(2));
+        let mut flipped = vec![0.0; w.len()];
+        for (oc, kernel) in w.chunks_exact(taps).enumerate() {
+            let (out, input) = (oc / c, oc % c);
+            let dst = &mut flipped[(input * o + out) * taps..][..taps];
+            dst.iter_mut().zip(kernel.iter().rev()).for_each(|(d, s)| *d = *s);
+        }
+        flipped
+    }
+
     /// Calls `visit(unfolded_row, column, input, len)` for every run of
     /// output pixels in `rows` whose input pixels for `unfolded_row` lie
     /// inside the image: column `column + i` of the band (row-major over its
@@ -260,6 +300,9 @@ impl ConvKernel for ConvShape {
         if self.by_taps() {
             return self.input_grad_by_taps(dy, w, dx);
         }
+        if let Some(transposed) = self.transposed() {
+            return transposed.forward(dy, &self.flipped_transposed_weights(w), dx);
+        }
         let rows = self.band_rows(1);
         let weights_t = MatRef::new(w, self.out_channels, self.unfolded_rows()).t();
         let parallelism = parallelism_for(self.batch);
@@ -367,7 +410,9 @@ mod tests {
 
     /// Input dims, output channels and geometry of the cases: odd sides,
     /// stride 2, padding, dilation, pointwise, batch 1 and 4; stride-1 cases
-    /// with fewer outputs than inputs run by taps, the others by im2col.
+    /// with fewer outputs than inputs run by taps, the others by im2col
+    /// with the input gradient as a transposed convolution (save a 1x1
+    /// kernel with padding, wider than its reach).
     /// (Candle's input gradient has the wrong width where a stride-2
     /// convolution drops a different number of rows and columns, so the
     /// cases avoid it.)
@@ -381,6 +426,8 @@ mod tests {
             ([3, 2, 9, 7], 2, geometry(1, 2, 0, 1)),
             ([4, 6, 8, 7], 4, geometry(3, 1, 1, 1)),
             ([1, 5, 6, 6], 2, geometry(3, 1, 0, 1)),
+            ([2, 3, 9, 8], 5, geometry(3, 1, 2, 2)),
+            ([1, 2, 6, 5], 4, geometry(1, 1, 1, 1)),
         ]
     }
 

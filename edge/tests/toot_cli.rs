@@ -144,6 +144,27 @@ fn toot_prints_the_contracts_summary_and_writes_rounds_and_model() {
         .unwrap();
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("none.safetensors"));
+
+    let bad_average = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
+        .args([
+            "toot",
+            "--strategy",
+            "bbox",
+            "--split",
+            "0.6",
+            "--quick",
+            "--average",
+            "1.5",
+        ])
+        .arg("--seq")
+        .arg(&seq)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!bad_average.status.success());
+    let err = String::from_utf8_lossy(&bad_average.stderr);
+    assert!(err.contains("1.5 is outside [0, 1)"), "{err}");
 }
 
 #[test]
@@ -160,6 +181,8 @@ fn toot_compare_sets_p_f_to_the_lowest_p_max_and_writes_the_table() {
             "1",
             "--replay",
             "4",
+            "--average",
+            "0.9",
             "--quick",
             "--json",
         ])

@@ -124,6 +124,12 @@ pub struct RunArgs {
     /// (a uniform sample of every event so far); 0 is the paper's batch.
     #[arg(long, default_value_t = 0)]
     replay: usize,
+    /// Beyond the paper: the detector evaluated (and published) is an
+    /// exponential moving average of the rounds' weights that keeps this
+    /// share of itself per round (e.g. 0.98: about the last 50 rounds);
+    /// without it, the raw weights of the last round.
+    #[arg(long, value_parser = average_decay)]
+    average: Option<f64>,
     /// BatchNorm on each round's batch statistics (training mode, updating
     /// the running ones) instead of the pretrained statistics, fixed.
     #[arg(long)]
@@ -169,6 +175,7 @@ impl RunArgs {
         Ok(Models {
             start: StartingWeights::of(&pretrained, adam)?
                 .with_replay(self.replay)
+                .with_weight_average(self.average)
                 .with_round_norm(if self.batch_stats {
                     RoundNorm::Batch
                 } else {
@@ -356,5 +363,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             coverage.map_or("-".into(), |c| format!("{:.0} %", 100.0 * c)),
         );
         Ok(())
+    }
+}
+
+/// A `--average` decay: a number in `[0, 1)`.
+fn average_decay(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(d) if (0.0..1.0).contains(&d) => Ok(d),
+        Ok(d) => Err(format!(
+            "{d} is outside [0, 1): the average keeps this share of itself per round"
+        )),
+        Err(e) => Err(e.to_string()),
     }
 }

@@ -27,6 +27,7 @@ pub struct StartingWeights {
     adam: AdamParams,
     replay: usize,
     round_norm: RoundNorm,
+    average: Option<f64>,
 }
 
 impl StartingWeights {
@@ -40,6 +41,7 @@ impl StartingWeights {
             adam,
             replay: 0,
             round_norm: RoundNorm::default(),
+            average: None,
         })
     }
 
@@ -61,6 +63,15 @@ impl StartingWeights {
         }
     }
 
+    /// The same, with runs that publish an average of their rounds' weights
+    /// keeping `decay` per round ([`Trainer::with_weight_average`]).
+    pub fn with_weight_average(self, decay: Option<f64>) -> Self {
+        Self {
+            average: decay,
+            ..self
+        }
+    }
+
     /// The network's configuration.
     pub fn config(&self) -> SsdConfig {
         self.config
@@ -72,7 +83,7 @@ impl StartingWeights {
             .with_replay(self.replay)
             .with_round_norm(self.round_norm);
         trainer.set_weights(&self.weights)?;
-        Ok(trainer)
+        trainer.with_weight_average(self.average)
     }
 
     /// The untrained detector.

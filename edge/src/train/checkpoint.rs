@@ -97,14 +97,21 @@ fn write_tensors(
 
 /// Saves `trainer`'s weights to `path` (`NAME.safetensors`), its sidecar
 /// and, with `optimizer`, Adam's state. `source` says where the weights come
-/// from.
+/// from. With `optimizer` the file resumes training, so it holds the raw
+/// weights; without, it is the model the trainer publishes (the average of
+/// its rounds' weights where it keeps one, [`Trainer::with_weight_average`]).
 pub fn save(
     trainer: &Trainer,
     path: &Path,
     source: &str,
     optimizer: bool,
 ) -> Result<Metadata, CheckpointError> {
-    let weights = trainer.weights().map_err(FileError::tensor(path))?;
+    let weights = if optimizer {
+        trainer.weights()
+    } else {
+        trainer.published_weights()
+    }
+    .map_err(FileError::tensor(path))?;
     write(trainer, weights, path, source, optimizer)
 }
 

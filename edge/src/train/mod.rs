@@ -3,6 +3,7 @@
 
 pub mod adam;
 pub mod augment;
+pub mod average;
 pub mod checkpoint;
 pub mod online;
 pub mod pretrain;

@@ -8,6 +8,7 @@
 
 use super::adam::{Adam, AdamParams};
 use super::augment::{self, Sample};
+use super::average::WeightAverage;
 use super::replay::Reservoir;
 use crate::detect::detector::input_tensor;
 use crate::detect::encoding::{match_priors, MATCH_IOU};
@@ -76,6 +77,8 @@ pub struct Trainer {
     replay: Reservoir,
     /// How BatchNorm normalises in online rounds.
     round_norm: RoundNorm,
+    /// The average of the rounds' weights that snapshots publish, if kept.
+    average: Option<WeightAverage>,
 }
 
 /// How BatchNorm layers normalise during an online round.
@@ -113,6 +116,7 @@ impl Trainer {
             rng: ChaCha8Rng::seed_from_u64(seed),
             replay: Reservoir::new(0),
             round_norm: RoundNorm::default(),
+            average: None,
         })
     }
 
@@ -128,6 +132,15 @@ impl Trainer {
     pub fn with_replay(mut self, capacity: usize) -> Self {
         self.replay = Reservoir::new(capacity);
         self
+    }
+
+    /// The trainer with an exponential moving average of the weights,
+    /// keeping `decay` of itself per round ([`WeightAverage`]), that
+    /// [`Trainer::snapshot`] publishes instead of the raw weights; it starts
+    /// from the weights at this call. `None` publishes the raw weights.
+    pub fn with_weight_average(mut self, decay: Option<f64>) -> Result<Self> {
+        self.average = decay.map(|d| WeightAverage::new(&self.varmap, d)).transpose()?;
+        Ok(self)
     }
 
     /// The network's configuration.
@@ -249,6 +262,9 @@ impl Trainer {
             boxes: vec![bbox],
         };
         self.replay.offer(event, &mut self.rng);
+        if let Some(average) = &mut self.average {
+            average.update()?;
+        }
         self.rounds += 1;
         Ok(loss)
     }
@@ -259,9 +275,19 @@ impl Trainer {
         &self.live
     }
 
-    /// An inference copy of the current weights, unaffected by later steps.
+    /// An inference copy of the current weights (their average, with
+    /// [`Trainer::with_weight_average`]), unaffected by later steps.
     pub fn snapshot(&self) -> Result<Detector> {
-        Detector::from_tensors(self.config, self.weights()?, &self.device)
+        Detector::from_tensors(self.config, self.published_weights()?, &self.device)
+    }
+
+    /// A copy of the weights [`Trainer::snapshot`] publishes: their average
+    /// with [`Trainer::with_weight_average`], else the current ones.
+    pub fn published_weights(&self) -> Result<HashMap<String, Tensor>> {
+        match &self.average {
+            Some(average) => average.weights(),
+            None => self.weights(),
+        }
     }
 }
 
@@ -403,6 +429,27 @@ mod tests {
                 .is_finite());
         }
         assert_eq!((trainer.replay.len(), trainer.rounds()), (2, 3));
+        Ok(())
+    }
+
+    #[test]
+    fn a_trainer_with_an_average_publishes_it() -> Result<()> {
+        let dev = Device::Cpu;
+        let mut trainer =
+            Trainer::new(SsdConfig::Tiny, &dev, AdamParams::default(), 1)?.with_weight_average(Some(0.9))?;
+        let start = trainer.weights()?;
+        let frame = RgbImage::from_fn(96, 96, |x, y| image::Rgb([(x * 2) as u8, (y * 2) as u8, 90]));
+        trainer.round(&frame, BBox::new(30.0, 40.0, 20.0, 16.0))?;
+        let (raw, published) = (trainer.weights()?, trainer.published_weights()?);
+        let mut moved = 0;
+        for (name, start) in &start {
+            // The first update is the mean of the start and the round's weights.
+            let mean = ((start + &raw[name])? * 0.5)?;
+            let gap = (&published[name] - &mean)?.abs()?.max_all()?.to_scalar::<f32>()?;
+            assert!(gap < 1e-6, "{name}: {gap}");
+            moved += usize::from((&raw[name] - start)?.abs()?.max_all()?.to_scalar::<f32>()? > 0.0);
+        }
+        assert!(moved > 0, "the round trained something");
         Ok(())
     }
 

@@ -15,7 +15,7 @@ use clickbait_edge::toot::{plot, Strategy};
 use image::RgbImage;
 use serde_json::json;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 /// Arguments of `toot-compare`.
@@ -94,16 +94,28 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let jobs: Vec<(usize, Strategy)> = (0..scenarios.len())
         .flat_map(|s| args.strategies.iter().map(move |&strategy| (s, strategy)))
         .collect();
+    // A failed benchmark does not stop the others: the table holds every
+    // one that finished, and the failures are reported at the end.
     let mut done = run_jobs(&jobs, args.jobs, |&(s, strategy)| {
         let outcome = args.run.benchmark(&models, &prepared[s], strategy, None, &bar)?;
         let out = args.out.join(&scenarios[s].0).join(strategy.name());
         args.run.write(&out, &models, &outcome)?;
         Ok(outcome)
-    })?
+    })
     .into_iter();
+    let mut failures = Vec::new();
     let mut comparisons = Vec::new();
     for ((name, _), (_, test)) in scenarios.iter().zip(&prepared) {
-        let outcomes: Vec<_> = args.strategies.iter().copied().zip(done.by_ref()).collect();
+        let mut outcomes = Vec::new();
+        for (strategy, result) in args.strategies.iter().copied().zip(done.by_ref()) {
+            match result {
+                Ok(outcome) => outcomes.push((strategy, outcome)),
+                Err(e) => failures.push(format!("{} on {name}: {e:#}", strategy.name())),
+            }
+        }
+        if outcomes.is_empty() {
+            continue;
+        }
         let results: Vec<_> = outcomes
             .iter()
             .map(|(strategy, outcome)| (*strategy, args.run.runs(), &outcome.mean))
@@ -127,6 +139,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )?;
     }
     bar.finish_and_clear();
+    let failed = || {
+        anyhow::anyhow!(
+            "{} of {} benchmarks failed (the table in {} holds the others):\n{}",
+            failures.len(),
+            jobs.len(),
+            args.out.display(),
+            failures.join("\n")
+        )
+    };
+    if comparisons.is_empty() {
+        return Err(failed());
+    }
     save_png(&args.out.join("p-max.png"), plot::p_max_bars(&comparisons)?)?;
 
     let table = markdown(&comparisons);
@@ -147,6 +171,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         began.elapsed().as_secs_f64(),
         args.out.display()
     );
+    if !failures.is_empty() {
+        return Err(failed());
+    }
     if args.json {
         super::print_json(&json)
     } else {
@@ -155,37 +182,32 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
-/// `f` on every item, `workers` at a time, results in the items' order;
-/// the first error stops the remaining items from starting.
+/// `f` on every item, `workers` at a time, results in the items' order.
 fn run_jobs<T: Sync, R: Send>(
     items: &[T],
     workers: usize,
     f: impl Fn(&T) -> anyhow::Result<R> + Sync,
-) -> anyhow::Result<Vec<R>> {
+) -> Vec<anyhow::Result<R>> {
     let next = AtomicUsize::new(0);
-    let failed = AtomicBool::new(false);
     let results: Vec<Mutex<Option<anyhow::Result<R>>>> = items.iter().map(|_| Mutex::new(None)).collect();
     std::thread::scope(|scope| {
         for _ in 0..workers.clamp(1, items.len().max(1)) {
-            scope.spawn(|| {
-                while !failed.load(Ordering::Relaxed) {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(item) = items.get(i) else { break };
-                    let result = f(item);
-                    failed.fetch_or(result.is_err(), Ordering::Relaxed);
-                    *results[i].lock().expect("job result lock") = Some(result);
-                }
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(item) = items.get(i) else { break };
+                let result = f(item);
+                *results[i].lock().expect("job result lock") = Some(result);
             });
         }
     });
-    let mut out = Vec::with_capacity(items.len());
-    for slot in results {
-        match slot.into_inner().expect("job result lock") {
-            Some(result) => out.push(result?),
-            None => anyhow::bail!("a benchmark failed before this one started"),
-        }
-    }
-    Ok(out)
+    results
+        .into_iter()
+        .map(|slot| {
+            slot.into_inner()
+                .expect("job result lock")
+                .expect("every job ran")
+        })
+        .collect()
 }
 
 fn save_png(path: &Path, image: RgbImage) -> anyhow::Result<()> {

@@ -59,12 +59,7 @@ pub fn mean(runs: &[Timeline]) -> Result<Timeline, TootError> {
         .first()
         .ok_or_else(|| TootError::Invalid("no runs to average".into()))?;
     for (k, run) in runs.iter().enumerate().skip(1) {
-        let same = run.len() == first.len()
-            && run
-                .iter()
-                .zip(first)
-                .all(|(a, b)| (a.round, a.frame, a.u, a.trained) == (b.round, b.frame, b.u, b.trained));
-        if !same {
+        if !same_schedule(run, first) {
             return Err(TootError::RunsDiffer { run: k + 1 });
         }
     }
@@ -77,6 +72,15 @@ pub fn mean(runs: &[Timeline]) -> Result<Timeline, TootError> {
             }
         })
         .collect())
+}
+
+/// Whether two runs annotated and trained on the same frames, so that
+/// [`mean`] can average them row by row.
+pub fn same_schedule(a: &[Row], b: &[Row]) -> bool {
+    a.len() == b.len()
+        && a.iter()
+            .zip(b)
+            .all(|(a, b)| (a.round, a.frame, a.u, a.trained) == (b.round, b.frame, b.u, b.trained))
 }
 
 /// Writes `rounds.csv` (columns [`ROUNDS_HEADER`], `run` 1-based, `u` and

@@ -234,13 +234,20 @@ impl Benchmark {
             test,
             p0,
         };
-        let mut runs = Vec::with_capacity(self.runs);
+        let mut runs: Vec<rounds::Timeline> = Vec::with_capacity(self.runs);
         let mut counters = Vec::with_capacity(self.runs);
         let mut first_model = None;
         for run in 1..=self.runs {
             let seed = self.seed + run as u64 - 1;
             let trainer = start.trainer(seed).map_err(detector_error(run, 0))?;
             let (timeline, engine) = self.one_run(run, trainer, &phases, &mut on_row)?;
+            // Runs that cannot be averaged fail now, not after the last run.
+            if runs
+                .first()
+                .is_some_and(|first| !rounds::same_schedule(&timeline, first))
+            {
+                return Err(TootError::RunsDiffer { run });
+            }
             runs.push(timeline);
             counters.push(engine.counters());
             first_model.get_or_insert(engine.into_runner());

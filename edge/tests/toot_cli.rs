@@ -51,13 +51,20 @@ fn setup() -> (tempfile::TempDir, PathBuf, PathBuf) {
     (dir, seq, weights)
 }
 
+/// `clickbait-edge ARGS --seq SEQ --out OUT`, to be completed and run.
+fn edge(args: &[&str], seq: &Path, out: &Path) -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"));
+    command.args(args).arg("--seq").arg(seq).arg("--out").arg(out);
+    command
+}
+
 #[test]
 fn toot_prints_the_contracts_summary_and_writes_rounds_and_model() {
     let (dir, seq, weights) = setup();
     let out = dir.path().join("out");
 
-    let run = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
-        .args([
+    let run = edge(
+        &[
             "toot",
             "--strategy",
             "bbox",
@@ -67,15 +74,14 @@ fn toot_prints_the_contracts_summary_and_writes_rounds_and_model() {
             "2",
             "--quick",
             "--json",
-        ])
-        .arg("--seq")
-        .arg(&seq)
-        .arg("--weights")
-        .arg(&weights)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+        ],
+        &seq,
+        &out,
+    )
+    .arg("--weights")
+    .arg(&weights)
+    .output()
+    .unwrap();
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let json: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
     let mut keys: Vec<&str> = json.as_object().unwrap().keys().map(String::as_str).collect();
@@ -132,21 +138,20 @@ fn toot_prints_the_contracts_summary_and_writes_rounds_and_model() {
     .unwrap();
     assert_eq!((model.config(), model.rounds()), (SsdConfig::Tiny, 6));
 
-    let missing = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
-        .args(["toot", "--strategy", "bbox", "--split", "0.6", "--quick"])
-        .arg("--seq")
-        .arg(&seq)
-        .arg("--weights")
-        .arg(dir.path().join("none.safetensors"))
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let missing = edge(
+        &["toot", "--strategy", "bbox", "--split", "0.6", "--quick"],
+        &seq,
+        &out,
+    )
+    .arg("--weights")
+    .arg(dir.path().join("none.safetensors"))
+    .output()
+    .unwrap();
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("none.safetensors"));
 
-    let bad_average = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
-        .args([
+    let bad_average = edge(
+        &[
             "toot",
             "--strategy",
             "bbox",
@@ -155,13 +160,12 @@ fn toot_prints_the_contracts_summary_and_writes_rounds_and_model() {
             "--quick",
             "--average",
             "1.5",
-        ])
-        .arg("--seq")
-        .arg(&seq)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+        ],
+        &seq,
+        &out,
+    )
+    .output()
+    .unwrap();
     assert!(!bad_average.status.success());
     let err = String::from_utf8_lossy(&bad_average.stderr);
     assert!(err.contains("1.5 is outside [0, 1)"), "{err}");
@@ -172,8 +176,8 @@ fn toot_compare_sets_p_f_to_the_lowest_p_max_and_writes_the_table() {
     let (dir, seq, weights) = setup();
     let out = dir.path().join("out");
 
-    let run = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
-        .args([
+    let run = edge(
+        &[
             "toot-compare",
             "--split",
             "0.6",
@@ -185,15 +189,14 @@ fn toot_compare_sets_p_f_to_the_lowest_p_max_and_writes_the_table() {
             "0.9",
             "--quick",
             "--json",
-        ])
-        .arg("--seq")
-        .arg(&seq)
-        .arg("--weights")
-        .arg(&weights)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+        ],
+        &seq,
+        &out,
+    )
+    .arg("--weights")
+    .arg(&weights)
+    .output()
+    .unwrap();
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let json: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
     assert_eq!(json["eval_every"].as_u64(), Some(4));

@@ -21,7 +21,7 @@ const QUICK_TRAIN_FRAMES: usize = 24;
 const QUICK_TEST_FRAMES: usize = 8;
 /// `--quick`: the evaluation grid.
 const QUICK_EVAL_EVERY: usize = 4;
-/// The evaluation grid by default, in rounds.
+/// The evaluation grid by default, in train frames.
 const EVAL_EVERY: usize = 25;
 
 /// Parses a strategy by its name ([`Strategy::name`]), listing every name
@@ -105,8 +105,9 @@ pub struct RunArgs {
     /// Seed of the first run's augmentation.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Evaluate the AP on the test phase every K rounds (and at round 0 and
-    /// the end); default 25, or 4 with `--quick`.
+    /// Evaluate the AP on the test phase after every K-th train frame (and
+    /// before the first and after the last), the same frames in every run;
+    /// default 25, or 4 with `--quick`.
     #[arg(long)]
     eval_every: Option<usize>,
     /// Detector checkpoint every run starts from; the shipped light weights
@@ -336,7 +337,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     bar.finish_and_clear();
     args.run.write(&args.out, &models, &outcome)?;
     eprintln!(
-        "{} runs of {} train frames, {} test frames, AP every {} rounds: {:.0} s -> {}",
+        "{} runs of {} train frames, {} test frames, AP every {} frames: {:.0} s -> {}",
         args.run.runs(),
         prepared.0.frames.len(),
         prepared.1.len(),

@@ -163,7 +163,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
     }
     eprintln!(
-        "{} scenarios x {} strategies x {} runs, AP every {} rounds: {:.0} s -> {}",
+        "{} scenarios x {} strategies x {} runs, AP every {} frames: {:.0} s -> {}",
         comparisons.len(),
         args.strategies.len(),
         args.run.runs(),

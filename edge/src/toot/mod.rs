@@ -1,8 +1,9 @@
 //! The ToOT benchmark (paper Section V, the contract's `toot`): a strategy's
 //! scripted user drives the [engine](crate::engine) through the train phase
 //! of a scenario, the detector's AP on the test phase is measured before
-//! training and every K rounds, and the paper's figures (`P_0`, `P_max`,
-//! clicks to `P_f`, mean ITB) are read from the runs averaged round by round.
+//! training and after every K-th train frame, and the paper's figures
+//! (`P_0`, `P_max`, clicks to `P_f`, mean ITB) are read from the runs'
+//! mean run, averaged frame by frame.
 //!
 //! - [`user`]: the scripted user, one rule for every strategy;
 //! - [`testset`]: the test phase in memory and batched AP;
@@ -129,8 +130,8 @@ pub enum TootError {
         #[source]
         source: candle_core::Error,
     },
-    /// Runs that should share their timeline do not.
-    #[error("run {run} annotated or trained on other frames than run 1, so runs cannot be averaged round by round")]
+    /// Runs that should cover the same frames and evaluation grid do not.
+    #[error("run {run} covers other frames or evaluated on other frames than run 1, so the runs cannot be averaged")]
     RunsDiffer {
         /// The first run that differs, 1-based.
         run: usize,

@@ -49,38 +49,54 @@ pub fn curve(rows: &[Row]) -> Result<TrainingCurve, TootError> {
     Ok(TrainingCurve::new(&clicks, &performance)?)
 }
 
-/// The runs averaged row by row, as the paper's figures are: the same rows
-/// with `P` the mean over runs where all runs evaluated it. The runs must
-/// share their frames, annotations and rounds (the strategies here do: the
-/// scripted user, the segmenter and the tracker do not depend on the
-/// detector, only `P` does).
+/// The runs' mean run, frame by frame, as the paper averages its figures
+/// over runs. Its clicks and rounds so far are, on every frame, the runs'
+/// means rounded (clicks first, since a click always trains, so its rounds
+/// may run one ahead of their rounded mean), and its `P` is the mean `P`
+/// where every run has one. Runs that annotated and trained on the same
+/// frames (the paper's strategies do: the scripted user, the segmenter and
+/// the tracker do not depend on the detector, only `P` does) average into
+/// exactly their shared schedule; strategies that consult the detector
+/// (re-acquisition, frame selection) average into a run of typical clicks
+/// and rounds. The runs must cover the same frames and have `P` on the same
+/// frames (the evaluation grid is over frames for that reason).
 pub fn mean(runs: &[Timeline]) -> Result<Timeline, TootError> {
     let first = runs
         .first()
         .ok_or_else(|| TootError::Invalid("no runs to average".into()))?;
-    for (k, run) in runs.iter().enumerate().skip(1) {
-        if !same_schedule(run, first) {
-            return Err(TootError::RunsDiffer { run: k + 1 });
-        }
+    let aligned = |run: &Timeline| {
+        run.len() == first.len()
+            && run
+                .iter()
+                .zip(first)
+                .all(|(a, b)| (a.frame, a.p.is_some()) == (b.frame, b.p.is_some()))
+    };
+    if let Some(k) = runs.iter().position(|run| !aligned(run)) {
+        return Err(TootError::RunsDiffer { run: k + 1 });
     }
+    let n = runs.len() as f64;
+    let mut clicked = vec![0usize; runs.len()];
+    let (mut round, mut clicks) = (0, 0);
     Ok((0..first.len())
         .map(|t| {
+            for (so_far, run) in clicked.iter_mut().zip(runs) {
+                *so_far += usize::from(run[t].u);
+            }
+            let rounded_mean = |total: usize| (total as f64 / n).round() as usize;
+            let u = rounded_mean(clicked.iter().sum()) > clicks;
+            let trained = u || rounded_mean(runs.iter().map(|run| run[t].round).sum()) > round;
+            clicks += usize::from(u);
+            round += usize::from(trained);
             let p: Option<Vec<f64>> = runs.iter().map(|run| run[t].p).collect();
             Row {
-                p: p.map(|p| p.iter().sum::<f64>() / p.len() as f64),
-                ..first[t]
+                round,
+                frame: first[t].frame,
+                u,
+                trained,
+                p: p.map(|p| p.iter().sum::<f64>() / n),
             }
         })
         .collect())
-}
-
-/// Whether two runs annotated and trained on the same frames, so that
-/// [`mean`] can average them row by row.
-pub fn same_schedule(a: &[Row], b: &[Row]) -> bool {
-    a.len() == b.len()
-        && a.iter()
-            .zip(b)
-            .all(|(a, b)| (a.round, a.frame, a.u, a.trained) == (b.round, b.frame, b.u, b.trained))
 }
 
 /// Writes `rounds.csv` (columns [`ROUNDS_HEADER`], `run` 1-based, `u` and

@@ -2,8 +2,11 @@
 //! (the augmentation's), feeds every train frame through the scripted user
 //! and the engine, one round per training event (the paper's clock: a frame
 //! a second, a round per frame, so nothing is dropped), and evaluates `P` on
-//! the test phase at round 0, every `eval_every` rounds and after the last
-//! frame. The summary is read from the runs' mean timeline.
+//! the test phase before the first frame, after every `eval_every`-th train
+//! frame and after the last. The grid is over frames, not rounds, so that
+//! every run and strategy is evaluated on the same frames and runs whose
+//! rounds differ still average ([`rounds::mean`]). The summary is read from
+//! the runs' mean timeline.
 
 use super::rounds::{self, Row, Timeline};
 use super::user::feed;
@@ -109,7 +112,8 @@ pub struct Benchmark {
     pub runs: usize,
     /// Seed of the first run.
     pub seed: u64,
-    /// `P` is evaluated every this many rounds (and at round 0 and the end).
+    /// `P` is evaluated after every this many train frames (and before the
+    /// first and after the last).
     pub eval_every: usize,
     /// The final performance `P_f` the clicks are counted to, if any.
     pub p_f: Option<f64>,
@@ -241,13 +245,6 @@ impl Benchmark {
             let seed = self.seed + run as u64 - 1;
             let trainer = start.trainer(seed).map_err(detector_error(run, 0))?;
             let (timeline, engine) = self.one_run(run, trainer, &phases, &mut on_row)?;
-            // Runs that cannot be averaged fail now, not after the last run.
-            if runs
-                .first()
-                .is_some_and(|first| !rounds::same_schedule(&timeline, first))
-            {
-                return Err(TootError::RunsDiffer { run });
-            }
             runs.push(timeline);
             counters.push(engine.counters());
             first_model.get_or_insert(engine.into_runner());
@@ -310,8 +307,10 @@ impl Benchmark {
         };
         on_row(run, &before);
         rows.push(before);
-        let mut last_evaluated = 0;
-        for index in train.frames.clone() {
+        // (round, P) of the last evaluation: a model no round changed since
+        // keeps its P, so a grid frame after no round costs no evaluation.
+        let mut last_evaluated = (0, p0);
+        for (fed, index) in train.frames.clone().enumerate() {
             let frame = train.seq.frame(index)?;
             let user =
                 feed(self.strategy, &mut engine, &frame, train.seq.truth(index)).map_err(|source| {
@@ -321,14 +320,16 @@ impl Benchmark {
                     }
                 })?;
             let round = engine.counters().rounds as usize;
-            let due = user.step.trained() && round % self.eval_every == 0;
-            let last = index + 1 == train.frames.end;
-            let p = if due || (last && round != last_evaluated) {
-                last_evaluated = round;
-                let evaluate = || test.average_precision(&engine.runner().snapshot()?);
-                Some(evaluate().map_err(|source| TootError::Detector { run, round, source })?)
-            } else {
+            let due = (fed + 1) % self.eval_every == 0 || index + 1 == train.frames.end;
+            let p = if !due {
                 None
+            } else if round == last_evaluated.0 {
+                Some(last_evaluated.1)
+            } else {
+                let evaluate = || test.average_precision(&engine.runner().snapshot()?);
+                let p = evaluate().map_err(|source| TootError::Detector { run, round, source })?;
+                last_evaluated = (round, p);
+                Some(p)
             };
             let row = Row {
                 round,

@@ -86,22 +86,25 @@ fn frames(rows: &[Row], pick: impl Fn(&Row) -> bool) -> Vec<usize> {
 }
 
 /// What every strategy's timeline satisfies: rounds count the trained rows,
-/// annotations train, and P is evaluated at round 0, on every
-/// `eval_every`-th round and after the last frame unless its round already was.
+/// annotations train, P is known before the first frame, after every
+/// `eval_every`-th frame and after the last, and a model no round changed
+/// keeps its P.
 fn check_timeline(rows: &[Row], eval_every: usize) {
     assert_eq!(rows.len(), TRAIN + 1);
     assert_eq!((rows[0].round, rows[0].frame, rows[0].p.is_some()), (0, 0, true));
-    let mut last_evaluated = 0;
+    let mut last_evaluated = (0, rows[0].p);
     for pair in rows.windows(2) {
         let (before, row) = (pair[0], pair[1]);
         assert_eq!(row.frame, before.frame + 1);
         assert_eq!(row.round, before.round + usize::from(row.trained), "{row:?}");
         assert!(!row.u || row.trained, "an annotation trains: {row:?}");
-        let due = row.trained && row.round % eval_every == 0;
-        let end = row.frame == TRAIN && row.round != last_evaluated;
-        assert_eq!(row.p.is_some(), due || end, "{row:?}");
+        let due = row.frame % eval_every == 0 || row.frame == TRAIN;
+        assert_eq!(row.p.is_some(), due, "{row:?}");
         if row.p.is_some() {
-            last_evaluated = row.round;
+            if row.round == last_evaluated.0 {
+                assert_eq!(row.p, last_evaluated.1, "no round, same model: {row:?}");
+            }
+            last_evaluated = (row.round, row.p);
         }
     }
     assert!(rows.iter().filter_map(|r| r.p).all(|p| (0.0..=1.0).contains(&p)));
@@ -172,12 +175,17 @@ fn track_clicks_as_the_contracts_scripted_user_and_trains_on_held_frames() {
 fn our_strategies_keep_the_bookkeeping_and_select_only_drops_rounds() {
     let seq = rendered();
     let track = run(&seq, &bench(Strategy::Track, 1));
-    let select = run(&seq, &bench(Strategy::TrackSelect, 1));
-    let reacquire = run(&seq, &bench(Strategy::TrackReacquire, 1));
+    // Two runs: strategies that consult the detector average over runs too.
+    let select = run(&seq, &bench(Strategy::TrackSelect, 2));
+    let reacquire = run(&seq, &bench(Strategy::TrackReacquire, 2));
     for out in [&select, &reacquire] {
-        check_timeline(&out.runs[0], 3);
-        let clicked = frames(&out.runs[0], |r| r.u);
-        assert!(clicked.iter().all(|&f| seq.truth(f - 1).is_some()), "{clicked:?}");
+        for rows in &out.runs {
+            check_timeline(rows, 3);
+            let clicked = frames(rows, |r| r.u);
+            assert!(clicked.iter().all(|&f| seq.truth(f - 1).is_some()), "{clicked:?}");
+        }
+        assert_eq!(out.mean.len(), TRAIN + 1);
+        assert!(out.summary.p_max >= out.summary.p0);
     }
     // Skipping rounds changes nothing the tracker or the user sees.
     let (t, s) = (&track.runs[0], &select.runs[0]);
@@ -229,7 +237,7 @@ fn row(round: usize, frame: usize, u: bool, trained: bool, p: Option<f64>) -> Ro
 }
 
 #[test]
-fn runs_average_row_by_row_into_the_papers_curve() {
+fn runs_with_one_schedule_average_into_it_and_the_papers_curve() {
     let a = vec![
         row(0, 0, false, false, Some(0.1)),
         row(1, 1, true, true, None),
@@ -237,9 +245,14 @@ fn runs_average_row_by_row_into_the_papers_curve() {
         row(2, 3, false, true, Some(0.5)),
     ];
     let mut b = a.clone();
-    b[0].p = Some(0.1);
     b[3].p = Some(0.3);
     let mean = rounds::mean(&[a.clone(), b]).unwrap();
+    let schedule = |rows: &[Row]| {
+        rows.iter()
+            .map(|r| (r.round, r.frame, r.u, r.trained))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(schedule(&mean), schedule(&a));
     assert_eq!(mean[3].p, Some(0.4));
     assert_eq!(mean[1].p, None);
     let curve = rounds::curve(&mean).unwrap();
@@ -251,12 +264,61 @@ fn runs_average_row_by_row_into_the_papers_curve() {
         "interpolated between rounds 0 and 2"
     );
 
-    let mut other = a.clone();
-    other[2].u = true;
+    let mut other_grid = a.clone();
+    other_grid[2].p = Some(0.2);
     assert!(matches!(
-        rounds::mean(&[a, other]),
+        rounds::mean(&[a.clone(), other_grid]),
         Err(TootError::RunsDiffer { run: 2 })
     ));
+    assert!(matches!(
+        rounds::mean(&[a.clone(), a[..3].to_vec()]),
+        Err(TootError::RunsDiffer { run: 2 })
+    ));
+}
+
+#[test]
+fn runs_with_other_schedules_average_into_their_rounded_mean_run() {
+    // Over frames 1-4, run a clicks on 1 and 3 and trains on all four;
+    // run b clicks on 1 only and trains on 1 and 2; run c clicks on 1, 2, 4
+    // and trains on 1, 2, 4.
+    let a = vec![
+        row(0, 0, false, false, Some(0.1)),
+        row(1, 1, true, true, None),
+        row(2, 2, false, true, Some(0.3)),
+        row(3, 3, true, true, None),
+        row(4, 4, false, true, Some(0.6)),
+    ];
+    let b = vec![
+        row(0, 0, false, false, Some(0.1)),
+        row(1, 1, true, true, None),
+        row(2, 2, false, true, Some(0.2)),
+        row(2, 3, false, false, None),
+        row(2, 4, false, false, Some(0.3)),
+    ];
+    let c = vec![
+        row(0, 0, false, false, Some(0.1)),
+        row(1, 1, true, true, None),
+        row(2, 2, true, true, Some(0.4)),
+        row(2, 3, false, false, None),
+        row(3, 4, true, true, Some(0.3)),
+    ];
+    let mean = rounds::mean(&[a, b, c]).unwrap();
+    // Clicks so far: means 1, 4/3, 5/3, 2 -> 1, 1, 2, 2; rounds so far:
+    // means 1, 2, 7/3, 3 -> 1, 2, 2, 3, but frame 3's click trains a round.
+    let got: Vec<_> = mean.iter().map(|r| (r.round, r.u, r.trained)).collect();
+    assert_eq!(
+        got,
+        [
+            (0, false, false),
+            (1, true, true),
+            (2, false, true),
+            (3, true, true),
+            (3, false, false)
+        ]
+    );
+    assert!((mean[2].p.unwrap() - 0.3).abs() < 1e-12);
+    assert!((mean[4].p.unwrap() - 0.4).abs() < 1e-12);
+    assert_eq!(rounds::curve(&mean).unwrap().rounds(), 3);
 }
 
 #[test]

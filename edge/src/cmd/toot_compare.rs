@@ -251,3 +251,28 @@ fn save_png(path: &Path, image: RgbImage) -> anyhow::Result<()> {
         .save(path)
         .with_context(|| format!("writing {}", path.display()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jobs_keep_their_order_run_on_their_share_of_the_cores_and_fail_alone() {
+        let items: Vec<usize> = (0..5).collect();
+        let seen: Vec<(usize, usize)> = run_jobs(&items, 2, |&i| Ok((i, rayon::current_num_threads())))
+            .into_iter()
+            .map(Result::unwrap)
+            .collect();
+        let share = cores_per_job(2);
+        assert_eq!(seen, items.iter().map(|&i| (i, share)).collect::<Vec<_>>());
+
+        let results = run_jobs(
+            &items,
+            2,
+            |&i| if i == 1 { anyhow::bail!("job {i}") } else { Ok(i) },
+        );
+        let ok: Vec<usize> = results.iter().filter_map(|r| r.as_ref().ok().copied()).collect();
+        assert_eq!(ok, [0, 2, 3, 4], "a failed job stops no other");
+        assert_eq!(results[1].as_ref().unwrap_err().to_string(), "job 1");
+    }
+}

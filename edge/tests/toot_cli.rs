@@ -51,6 +51,13 @@ fn setup() -> (tempfile::TempDir, PathBuf, PathBuf) {
     (dir, seq, weights)
 }
 
+/// The JSON that `command`, run with `--weights WEIGHTS`, prints on success.
+fn json_of(mut command: Command, weights: &Path) -> serde_json::Value {
+    let run = command.arg("--weights").arg(weights).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    serde_json::from_slice(&run.stdout).unwrap()
+}
+
 /// `clickbait-edge ARGS --seq SEQ --out OUT`, to be completed and run.
 fn edge(args: &[&str], seq: &Path, out: &Path) -> Command {
     let mut command = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"));
@@ -63,27 +70,24 @@ fn toot_prints_the_contracts_summary_and_writes_rounds_and_model() {
     let (dir, seq, weights) = setup();
     let out = dir.path().join("out");
 
-    let run = edge(
-        &[
-            "toot",
-            "--strategy",
-            "bbox",
-            "--split",
-            "0.6",
-            "--runs",
-            "2",
-            "--quick",
-            "--json",
-        ],
-        &seq,
-        &out,
-    )
-    .arg("--weights")
-    .arg(&weights)
-    .output()
-    .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    let json: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    let json = json_of(
+        edge(
+            &[
+                "toot",
+                "--strategy",
+                "bbox",
+                "--split",
+                "0.6",
+                "--runs",
+                "2",
+                "--quick",
+                "--json",
+            ],
+            &seq,
+            &out,
+        ),
+        &weights,
+    );
     let mut keys: Vec<&str> = json.as_object().unwrap().keys().map(String::as_str).collect();
     keys.sort();
     assert_eq!(
@@ -176,29 +180,26 @@ fn toot_compare_sets_p_f_to_the_lowest_p_max_and_writes_the_table() {
     let (dir, seq, weights) = setup();
     let out = dir.path().join("out");
 
-    let run = edge(
-        &[
-            "toot-compare",
-            "--split",
-            "0.6",
-            "--runs",
-            "1",
-            "--replay",
-            "4",
-            "--average",
-            "0.9",
-            "--quick",
-            "--json",
-        ],
-        &seq,
-        &out,
-    )
-    .arg("--weights")
-    .arg(&weights)
-    .output()
-    .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    let json: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    let json = json_of(
+        edge(
+            &[
+                "toot-compare",
+                "--split",
+                "0.6",
+                "--runs",
+                "1",
+                "--replay",
+                "4",
+                "--average",
+                "0.9",
+                "--quick",
+                "--json",
+            ],
+            &seq,
+            &out,
+        ),
+        &weights,
+    );
     assert_eq!(json["eval_every"].as_u64(), Some(4));
     let scenario = &json["scenarios"][0];
     assert_eq!(scenario["scenario"], "seq");

@@ -17,9 +17,9 @@ use std::time::Instant;
 /// Arguments of `bench`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Detector configuration: ssd-light or ssd300-vgg16.
+    /// Detector configuration: ssd-light, ssd-light-600, ssd300-vgg16 or ssd-tiny.
     #[arg(long, default_value = "ssd-light")]
-    model: String,
+    model: SsdConfig,
     /// Device: cpu or cuda.
     #[arg(long, default_value = "cpu")]
     device: String,
@@ -100,8 +100,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// [`run`] with the ops already chosen.
 fn measure(args: Args) -> anyhow::Result<()> {
-    let config = SsdConfig::from_name(&args.model)
-        .ok_or_else(|| anyhow::anyhow!("unknown model {:?} (ssd-light or ssd300-vgg16)", args.model))?;
+    let config = args.model;
     let device = detect::device(&args.device)?;
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let side = config.input_size() as u32;

@@ -18,7 +18,7 @@ pub struct Args {
     /// (`prior_coverage`: the share of targets one of its boxes fits at
     /// SSD's matching IoU 0.5, frames resized to its input).
     #[arg(long, default_value = "ssd-light")]
-    model: String,
+    model: SsdConfig,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
@@ -33,8 +33,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let sizes: Vec<f64> = seq.groundtruth().iter().flatten().map(|b| b.w.max(b.h)).collect();
     let min_size = sizes.iter().copied().fold(f64::INFINITY, f64::min);
     let max_size = sizes.iter().copied().fold(0.0, f64::max);
-    let config = SsdConfig::from_name(&args.model)
-        .ok_or_else(|| anyhow::anyhow!("unknown model {:?} (ssd-light or ssd300-vgg16)", args.model))?;
+    let config = args.model;
     let (w, h) = (f64::from(width), f64::from(height));
     let relative: Vec<BBox> = seq
         .groundtruth()

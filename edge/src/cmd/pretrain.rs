@@ -34,9 +34,9 @@ struct DetectorArgs {
     /// `NAME.adam.safetensors`).
     #[arg(long)]
     out: PathBuf,
-    /// Detector configuration: ssd-light or ssd300-vgg16.
+    /// Detector configuration: ssd-light, ssd-light-600, ssd300-vgg16 or ssd-tiny.
     #[arg(long, default_value = "ssd-light")]
-    model: String,
+    model: SsdConfig,
     /// Total optimizer steps (a resumed run counts the steps already done).
     #[arg(long, default_value_t = 20_000)]
     steps: u64,
@@ -62,6 +62,13 @@ struct DetectorArgs {
     /// Continue from `--out` (weights, optimizer state, step count).
     #[arg(long)]
     resume: bool,
+    /// Start from another detector's checkpoint, of this configuration or
+    /// another: every tensor that plays the same part with the same shape is
+    /// copied (backbone layers counted from the last, so `ssd-light-600`
+    /// takes `ssd-light`'s stack but its first two layers); the rest keep
+    /// their fresh initialisation. Not with `--resume`.
+    #[arg(long, conflicts_with = "resume")]
+    init: Option<PathBuf>,
     /// Also write the final weights here in half precision without the
     /// optimizer state: the file the repository ships.
     #[arg(long)]
@@ -80,8 +87,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn detector(args: DetectorArgs) -> anyhow::Result<()> {
-    let config = SsdConfig::from_name(&args.model)
-        .ok_or_else(|| anyhow::anyhow!("unknown model {:?} (ssd-light or ssd300-vgg16)", args.model))?;
+    let config = args.model;
     let device = detect::device(&args.device)?;
     super::create_parent(&args.out)?;
     let params = AdamParams {
@@ -105,7 +111,11 @@ fn detector(args: DetectorArgs) -> anyhow::Result<()> {
         );
         (trainer, Some(earlier))
     } else {
-        (Trainer::new(config, &device, params, args.seed)?, None)
+        let mut trainer = Trainer::new(config, &device, params, args.seed)?;
+        if let Some(init) = &args.init {
+            warm_start(&mut trainer, init, &device)?;
+        }
+        (trainer, None)
     };
     let voc = args
         .voc
@@ -116,6 +126,10 @@ fn detector(args: DetectorArgs) -> anyhow::Result<()> {
         .voc
         .as_ref()
         .map_or(String::new(), |d| format!(" --voc {}", d.display()));
+    let init_note = args
+        .init
+        .as_ref()
+        .map_or(String::new(), |f| format!(" --init {}", f.display()));
     let data = PretrainData {
         seed: args.seed,
         batch: args.batch,
@@ -124,7 +138,7 @@ fn detector(args: DetectorArgs) -> anyhow::Result<()> {
     };
     let start = trainer.adam().steps();
     let command = format!(
-        "clickbait-edge pretrain detector --model {config} --steps {} --batch {} --lr {} --scene-size {} --seed {}{voc_note}",
+        "clickbait-edge pretrain detector --model {config} --steps {} --batch {} --lr {} --scene-size {} --seed {}{voc_note}{init_note}",
         args.steps, args.batch, args.lr, args.scene_size, args.seed
     );
     let source = match earlier {
@@ -161,6 +175,35 @@ fn detector(args: DetectorArgs) -> anyhow::Result<()> {
         "{} steps of {config} -> {}",
         trainer.adam().steps(),
         args.out.display()
+    );
+    Ok(())
+}
+
+/// Copies into `trainer` what fits of the checkpoint at `init`
+/// ([`checkpoint::transplant`]) and says how much that was.
+fn warm_start(
+    trainer: &mut Trainer,
+    init: &std::path::Path,
+    device: &candle_core::Device,
+) -> anyhow::Result<()> {
+    let reading = || format!("reading --init {}", init.display());
+    let from = checkpoint::load_trainer(init, device, AdamParams::default(), 0).with_context(reading)?;
+    let mut weights = trainer.weights()?;
+    let copied = checkpoint::transplant(&from.weights()?, from.config(), &mut weights, trainer.config());
+    anyhow::ensure!(
+        !copied.is_empty(),
+        "{} ({}) has no tensor that fits {}",
+        init.display(),
+        from.config(),
+        trainer.config()
+    );
+    trainer.set_weights(&weights)?;
+    eprintln!(
+        "{} of {} tensors from {} ({}); the rest start fresh",
+        copied.len(),
+        weights.len(),
+        init.display(),
+        from.config()
     );
     Ok(())
 }

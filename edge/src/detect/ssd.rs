@@ -9,6 +9,8 @@
 //! - `ssd-light` (the default): a dense, narrow VGG-style stack with
 //!   BatchNorm and stride-2 convolutions instead of pools, for CPU real time
 //!   (see [`SsdConfig::Light`]);
+//! - `ssd-light-600`: the same stack on a 600 px input, with one more
+//!   stride-2 convolution in front, for targets too small at 300 px;
 //! - `ssd-tiny`: some 40 thousand parameters on a 96 px input, for tests and
 //!   smoke runs of the training loop, never for results.
 
@@ -90,6 +92,13 @@ pub enum SsdConfig {
     /// runs grouped convolutions one group at a time; 1.84 M
     /// parameters and 0.44 G multiply-adds per image ([`Ssd::macs`]).
     Light,
+    /// [`SsdConfig::Light`] on a 600 x 600 input: a stride-2 convolution of
+    /// 16 channels in front brings it to the same 300 x 300 grid, where the
+    /// rest of the stack is Light's with 16 input channels instead of 3.
+    /// Same maps, the same relative default boxes (so 24 px of the input at
+    /// the smallest) and the same heads; twice the pixels on each side for
+    /// targets that are a few pixels at 300 px. 18 % more multiply-adds.
+    Light600,
     /// A toy for tests and `--quick` smoke runs: 96 x 96 input, five
     /// stride-2 convolutions of 8 to 32 channels with BatchNorm, three maps
     /// (12, 6, 3) with the SSD paper's regular default boxes. It exercises
@@ -100,13 +109,19 @@ pub enum SsdConfig {
 
 impl SsdConfig {
     /// Every configuration.
-    pub const ALL: [SsdConfig; 3] = [SsdConfig::Ssd300Vgg16, SsdConfig::Light, SsdConfig::Tiny];
+    pub const ALL: [SsdConfig; 4] = [
+        SsdConfig::Ssd300Vgg16,
+        SsdConfig::Light,
+        SsdConfig::Light600,
+        SsdConfig::Tiny,
+    ];
 
     /// The name used on the command line and in checkpoints.
     pub fn name(&self) -> &'static str {
         match self {
             SsdConfig::Ssd300Vgg16 => "ssd300-vgg16",
             SsdConfig::Light => "ssd-light",
+            SsdConfig::Light600 => "ssd-light-600",
             SsdConfig::Tiny => "ssd-tiny",
         }
     }
@@ -120,6 +135,7 @@ impl SsdConfig {
     pub fn input_size(&self) -> usize {
         match self {
             SsdConfig::Ssd300Vgg16 | SsdConfig::Light => 300,
+            SsdConfig::Light600 => 600,
             SsdConfig::Tiny => 96,
         }
     }
@@ -128,7 +144,7 @@ impl SsdConfig {
     pub fn priors(&self) -> PriorConfig {
         match self {
             SsdConfig::Ssd300Vgg16 => PriorConfig::ssd300(),
-            SsdConfig::Light => PriorConfig::small_targets(),
+            SsdConfig::Light | SsdConfig::Light600 => PriorConfig::small_targets(),
             SsdConfig::Tiny => PriorConfig::regular(&TINY_MAPS, 0.2, 0.9),
         }
     }
@@ -179,9 +195,13 @@ impl SsdConfig {
                 l.extend([conv(128, 1, 1, 0, false), conv(256, 3, 1, 0, false), SOURCE]);
                 l
             }
-            SsdConfig::Light => {
+            SsdConfig::Light | SsdConfig::Light600 => {
                 let c = |out, s| conv(out, 3, s, 1, true);
-                let mut l = vec![c(16, 2), c(32, 2)]; // 300 -> 150 -> 75
+                let mut l = match self {
+                    SsdConfig::Light600 => vec![c(16, 2)], // 600 -> 300
+                    _ => vec![],
+                };
+                l.extend([c(16, 2), c(32, 2)]); // 300 -> 150 -> 75
                 l.extend([c(64, 2), c(64, 1), c(64, 1), SOURCE]); // 38
                 l.extend([c(128, 2), c(128, 1), c(128, 1), SOURCE]); // 19
                 l.extend([c(256, 2), c(256, 1), SOURCE]); // 10
@@ -195,6 +215,19 @@ impl SsdConfig {
                 vec![c(8), c(16), c(16), SOURCE, c(32), SOURCE, c(32), SOURCE] // 96 -> 12, 6, 3
             }
         }
+    }
+}
+
+/// A name that is no [`SsdConfig`]'s.
+#[derive(Debug, thiserror::Error)]
+#[error("unknown model {0:?} (one of {names})", names = SsdConfig::ALL.map(|c| c.name()).join(", "))]
+pub struct UnknownModel(pub String);
+
+impl std::str::FromStr for SsdConfig {
+    type Err = UnknownModel;
+
+    fn from_str(name: &str) -> std::result::Result<Self, UnknownModel> {
+        Self::from_name(name).ok_or_else(|| UnknownModel(name.to_string()))
     }
 }
 
@@ -465,6 +498,8 @@ mod tests {
         assert!((30.3..30.6).contains(&gmacs), "{gmacs}");
         let light = Ssd::macs(SsdConfig::Light) as f64 / 1e9;
         assert!(light < 1.0, "{light}");
+        let light600 = Ssd::macs(SsdConfig::Light600) as f64 / 1e9;
+        assert!((1.1..1.3).contains(&(light600 / light)), "{light600} / {light}");
     }
 
     #[test]
@@ -473,6 +508,11 @@ mod tests {
             assert_eq!(SsdConfig::from_name(c.name()), Some(c));
         }
         assert_eq!(SsdConfig::from_name("yolo"), None);
+        let refused = "yolo".parse::<SsdConfig>().unwrap_err().to_string();
+        assert!(
+            refused.contains("\"yolo\"") && refused.contains("ssd-light-600"),
+            "{refused}"
+        );
     }
 
     #[test]
@@ -489,6 +529,21 @@ mod tests {
         assert_eq!(conf.dims(), [1, 8732, NUM_CLASSES]);
         let params: usize = varmap.all_vars().iter().map(|v| v.elem_count()).sum();
         assert!((1_000_000..2_000_000).contains(&params), "{params}");
+        Ok(())
+    }
+
+    #[test]
+    fn light_600_has_light_maps_on_twice_the_side() -> Result<()> {
+        let dev = Device::Cpu;
+        let ssd = Ssd::new(
+            VarBuilder::from_varmap(&VarMap::new(), DType::F32, &dev),
+            SsdConfig::Light600,
+        )?;
+        let x = Tensor::randn(0f32, 1.0, (1, 3, 600, 600), &dev)?;
+        let (loc, conf) = ssd.forward_t(&x, false)?;
+        assert_eq!(loc.dims(), [1, 8732, 4]);
+        assert_eq!(conf.dims(), [1, 8732, NUM_CLASSES]);
+        assert_eq!(SsdConfig::Light600.priors(), SsdConfig::Light.priors());
         Ok(())
     }
 

@@ -256,6 +256,39 @@ pub fn load_trainer(
     Ok(trainer)
 }
 
+/// Copies into `to`, the weights of a `to_config` network, every tensor of
+/// `from`, a `from_config` network's, that plays the same part and has the
+/// same shape: heads by name, backbone layers counted from the last. So a
+/// configuration with extra layers in front ([`SsdConfig::Light600`]
+/// against [`SsdConfig::Light`]) takes over the other's whole stack but
+/// the layers whose input changed. Returns the names copied, sorted.
+pub fn transplant(
+    from: &HashMap<String, Tensor>,
+    from_config: SsdConfig,
+    to: &mut HashMap<String, Tensor>,
+    to_config: SsdConfig,
+) -> Vec<String> {
+    let shift = to_config.layers().len() as isize - from_config.layers().len() as isize;
+    let source_name = |name: &str| -> Option<String> {
+        let Some(rest) = name.strip_prefix("layers.") else {
+            return Some(name.to_string());
+        };
+        let (index, tail) = rest.split_once('.')?;
+        let index = index.parse::<isize>().ok()? - shift;
+        (index >= 0).then(|| format!("layers.{index}.{tail}"))
+    };
+    let mut copied = Vec::new();
+    for (name, tensor) in to.iter_mut() {
+        let source = source_name(name).and_then(|n| from.get(&n));
+        if let Some(source) = source.filter(|s| s.dims() == tensor.dims()) {
+            *tensor = source.clone();
+            copied.push(name.clone());
+        }
+    }
+    copied.sort();
+    copied
+}
+
 /// Loads the checkpoint at `path` for inference on `device`.
 pub fn load_detector(path: &Path, device: &Device) -> Result<Detector, CheckpointError> {
     let trainer = load_trainer(path, device, AdamParams::default(), 0)?;
@@ -275,6 +308,41 @@ mod tests {
         });
         trainer.round(&frame, BBox::new(50.0, 60.0, 80.0, 50.0)).unwrap();
         trainer
+    }
+
+    #[test]
+    fn light_600_takes_over_light_but_its_first_two_layers() {
+        let dev = Device::Cpu;
+        let light = trained(&dev).weights().unwrap();
+        let fresh = Trainer::new(SsdConfig::Light600, &dev, AdamParams::default(), 2).unwrap();
+        let mut weights = fresh.weights().unwrap();
+        let copied = transplant(&light, SsdConfig::Light, &mut weights, SsdConfig::Light600);
+        // Layer 0 is new; layer 1 is Light's layer 0 on 16 channels instead
+        // of 3, so only its BatchNorm fits.
+        let kept: Vec<_> = weights.keys().filter(|n| !copied.contains(n)).collect();
+        assert!(
+            kept.iter()
+                .all(|n| n.starts_with("layers.0.") || *n == "layers.1.conv.weight"),
+            "{kept:?}"
+        );
+        assert!(kept.iter().any(|n| *n == "layers.1.conv.weight"));
+        assert_eq!(copied.len(), light.len() - 1);
+        let same = |a: &Tensor, b: &Tensor| {
+            (a - b)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap()
+                == 0.0
+        };
+        assert!(same(
+            &weights["layers.3.conv.weight"],
+            &light["layers.2.conv.weight"]
+        ));
+        assert!(same(&weights["conf.0.weight"], &light["conf.0.weight"]));
     }
 
     #[test]

@@ -61,7 +61,7 @@ fn track_prints_the_contract_json_and_holds_a_moving_target() {
 }
 
 #[test]
-fn track_init_click_restarts_from_the_segmenter() {
+fn track_init_click_and_region_restart_from_the_segmenter() {
     let tmp = tempfile::tempdir().unwrap();
     let frames = 4;
     let writer = SequenceWriter::create(tmp.path(), frames).unwrap();
@@ -72,9 +72,9 @@ fn track_init_click_restarts_from_the_segmenter() {
         truth.push(Some(BBox::new(50.0 + dx, 40.0, 40.0, 30.0)));
     }
     writer.finish(&truth, None).unwrap();
-    let track = |weights: &std::path::Path| {
+    let track = |init: &str, weights: &std::path::Path| {
         Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
-            .args(["track", "--init", "click", "--json", "--weights"])
+            .args(["track", "--init", init, "--json", "--weights"])
             .arg(weights)
             .arg("--seq")
             .arg(tmp.path())
@@ -82,18 +82,20 @@ fn track_init_click_restarts_from_the_segmenter() {
             .unwrap()
     };
     let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/segmenter.safetensors");
-    let out = track(&shipped);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    // Every target frame is either a click or scored, whatever box the
-    // segmenter gave.
-    let (clicks, scored) = (
-        json["clicks"].as_u64().unwrap(),
-        json["scored_frames"].as_u64().unwrap(),
-    );
-    assert!(clicks >= 1 && clicks + scored == 4, "{json}");
+    for init in ["click", "region"] {
+        let out = track(init, &shipped);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        // Every target frame is either a click or scored, whatever box the
+        // segmenter gave.
+        let (clicks, scored) = (
+            json["clicks"].as_u64().unwrap(),
+            json["scored_frames"].as_u64().unwrap(),
+        );
+        assert!(clicks >= 1 && clicks + scored == 4, "{init}: {json}");
+    }
 
-    let missing = track(&tmp.path().join("none.safetensors"));
+    let missing = track("click", &tmp.path().join("none.safetensors"));
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("none.safetensors"));
 }

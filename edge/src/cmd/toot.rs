@@ -135,6 +135,12 @@ pub struct RunArgs {
     /// the running ones) instead of the pretrained statistics, fixed.
     #[arg(long)]
     batch_stats: bool,
+    /// Beyond the paper: the tracking strategies start the tracker from a
+    /// click's tight box (the segmented region grown 5 %) rather than from
+    /// the box that trains, which the paper's post-processing enlarges by
+    /// 20 %; training boxes are unchanged.
+    #[arg(long)]
+    tight_start: bool,
     /// A smoke run: the first 24 train frames, 8 test frames, AP every 4 rounds.
     #[arg(long)]
     quick: bool,
@@ -230,6 +236,7 @@ impl RunArgs {
             seed: self.seed,
             eval_every: self.eval_every(),
             p_f,
+            tight_start: self.tight_start,
         };
         let report = |run, row: &clickbait_edge::toot::Row| {
             if let Some(p) = row.p {

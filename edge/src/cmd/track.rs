@@ -1,9 +1,9 @@
-//! `clickbait-edge track --seq DIR [--init gt|click] [--json]`: the scripted
+//! `clickbait-edge track --seq DIR [--init gt|click|region] [--json]`: the scripted
 //! user replays a sequence folder through Median Flow.
 
 use anyhow::Context;
 use clickbait_edge::detect;
-use clickbait_edge::segment::DEFAULT_WEIGHTS;
+use clickbait_edge::segment::{SegmentError, DEFAULT_WEIGHTS};
 use clickbait_edge::sequence::Sequence;
 use clickbait_edge::track::{replay, MedianFlow, MedianFlowParams, Replay};
 use serde_json::json;
@@ -17,6 +17,9 @@ enum Init {
     Gt,
     /// The segmenter's box for a click at the ground-truth centre.
     Click,
+    /// The segmenter's tight box for that click (the clicked region grown
+    /// 5 %, as `toot --tight-start` starts the tracker from).
+    Region,
 }
 
 /// Arguments of `track`.
@@ -28,7 +31,7 @@ pub struct Args {
     /// Box each click starts the tracker from.
     #[arg(long, value_enum, default_value_t = Init::Gt)]
     init: Init,
-    /// Segmenter weights for `--init click`; the shipped
+    /// Segmenter weights for `--init click|region`; the shipped
     /// models/segmenter.safetensors by default.
     #[arg(long)]
     weights: Option<PathBuf>,
@@ -135,14 +138,16 @@ fn replay_with_clicks(args: &Args, seq: &Sequence, tracker: &mut MedianFlow) -> 
     let context = || format!("replaying {}", args.seq.display());
     match args.init {
         Init::Gt => replay(seq, tracker, |_, truth| Ok::<_, Infallible>(truth)).with_context(context),
-        Init::Click => {
+        Init::Click | Init::Region => {
             let weights = args
                 .weights
                 .clone()
                 .unwrap_or_else(|| PathBuf::from(DEFAULT_WEIGHTS));
             let segmenter = super::segment::load(&weights, &detect::device(&args.device)?)?;
+            let tight = args.init == Init::Region;
             replay(seq, tracker, |image, truth| {
-                segmenter.box_for_click(image, truth.center()).map(|s| s.bbox)
+                let s = segmenter.box_for_click(image, truth.center())?;
+                Ok::<_, SegmentError>(if tight { s.track_box } else { s.bbox })
             })
             .with_context(context)
         }

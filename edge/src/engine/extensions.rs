@@ -88,6 +88,11 @@ pub struct Extensions {
     pub reacquire: Option<Reacquire>,
     /// Skip rounds on tracked frames the detector already gets right.
     pub skip_known: Option<SkipKnown>,
+    /// Start the tracker from a click's tight box ([`ClickBoxes::track`])
+    /// instead of the box that trains (the paper's).
+    ///
+    /// [`ClickBoxes::track`]: super::ClickBoxes::track
+    pub tight_start: bool,
 }
 
 #[cfg(test)]

@@ -26,15 +26,16 @@
 //! segmented. A user's annotation that arrives while a round runs still
 //! starts the tracker; only its own round is dropped.
 //!
-//! Two [`Extensions`] beyond the paper can be switched on: re-acquiring a
-//! lost target from the detector under training, and skipping the rounds
-//! of tracked frames the detector already gets right.
+//! Three [`Extensions`] beyond the paper can be switched on: re-acquiring a
+//! lost target from the detector under training, skipping the rounds of
+//! tracked frames the detector already gets right, and starting the tracker
+//! from a click's tight box rather than from the enlarged box that trains.
 
 mod extensions;
 mod parts;
 
 pub use extensions::{Extensions, Reacquire, SkipKnown};
-pub use parts::{ClickSegmenter, RoundRunner};
+pub use parts::{ClickBoxes, ClickSegmenter, RoundRunner};
 
 use crate::geometry::BBox;
 use crate::segment::SegmentError;
@@ -202,17 +203,25 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
     /// `frame` with the user's `annotation` on it: the target's box (from
     /// the segmenter for a click), the tracker started on it, and a round.
     pub fn annotate(&mut self, frame: &Arc<RgbImage>, annotation: Annotation) -> Result<Step, EngineError> {
-        let target = match annotation {
-            Annotation::Click { x, y } => self.segment(frame, (x, y))?,
-            Annotation::Box(target) => target,
+        let (target, start) = match annotation {
+            Annotation::Click { x, y } => {
+                let boxes = self.segment(frame, (x, y))?;
+                let start = if self.extensions.tight_start {
+                    boxes.track
+                } else {
+                    boxes.train
+                };
+                (boxes.train, start)
+            }
+            Annotation::Box(target) => (target, target),
         };
         self.counters.frames += 1;
         self.counters.annotations += 1;
-        self.last = Some(target);
+        self.last = Some(start);
         let tracker = self
             .tracker
             .as_mut()
-            .map(|t| t.init(frame, target).map(|()| target));
+            .map(|t| t.init(frame, start).map(|()| start));
         self.state = match tracker {
             Some(Ok(_)) => State::Tracking,
             _ => State::Waiting,
@@ -260,7 +269,7 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
         };
         self.last = Some(visible);
         let round = if self.runner.is_idle() {
-            let target = self.segment(frame, visible.center())?;
+            let target = self.segment(frame, visible.center())?.train;
             if self.known(frame, target)? {
                 self.counters.skipped += 1;
                 RoundOutcome::Skipped
@@ -311,9 +320,9 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
         self.state = State::Waiting;
     }
 
-    fn segment(&self, frame: &RgbImage, (x, y): (f64, f64)) -> Result<BBox, EngineError> {
+    fn segment(&self, frame: &RgbImage, (x, y): (f64, f64)) -> Result<ClickBoxes, EngineError> {
         self.segmenter
-            .click_box(frame, (x, y))
+            .click_boxes(frame, (x, y))
             .map_err(|source| EngineError::Segment { x, y, source })
     }
 

@@ -9,21 +9,35 @@ use crate::train::Trainer;
 use image::RgbImage;
 use std::sync::Arc;
 
-/// Turns a click into the box of the object under it.
+/// What a click makes of the object under it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClickBoxes {
+    /// The box that trains the detector (the paper's post-processing).
+    pub train: BBox,
+    /// The box a tracker starts from (see
+    /// [`crate::segment::postprocess::track_box`]).
+    pub track: BBox,
+}
+
+/// Turns a click into the boxes of the object under it.
 pub trait ClickSegmenter {
-    /// The box for a click at `click` (frame pixels) on `frame`.
-    fn click_box(&self, frame: &RgbImage, click: (f64, f64)) -> Result<BBox, SegmentError>;
+    /// The boxes for a click at `click` (frame pixels) on `frame`.
+    fn click_boxes(&self, frame: &RgbImage, click: (f64, f64)) -> Result<ClickBoxes, SegmentError>;
 }
 
 impl<S: ClickSegmenter + ?Sized> ClickSegmenter for &S {
-    fn click_box(&self, frame: &RgbImage, click: (f64, f64)) -> Result<BBox, SegmentError> {
-        (**self).click_box(frame, click)
+    fn click_boxes(&self, frame: &RgbImage, click: (f64, f64)) -> Result<ClickBoxes, SegmentError> {
+        (**self).click_boxes(frame, click)
     }
 }
 
 impl ClickSegmenter for Segmenter {
-    fn click_box(&self, frame: &RgbImage, click: (f64, f64)) -> Result<BBox, SegmentError> {
-        Ok(self.box_for_click(frame, click)?.bbox)
+    fn click_boxes(&self, frame: &RgbImage, click: (f64, f64)) -> Result<ClickBoxes, SegmentError> {
+        let result = self.box_for_click(frame, click)?;
+        Ok(ClickBoxes {
+            train: result.bbox,
+            track: result.track_box,
+        })
     }
 }
 

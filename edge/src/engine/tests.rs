@@ -16,7 +16,7 @@ struct SquareSegmenter {
 }
 
 impl ClickSegmenter for SquareSegmenter {
-    fn click_box(&self, frame: &RgbImage, click: (f64, f64)) -> Result<BBox, SegmentError> {
+    fn click_boxes(&self, frame: &RgbImage, click: (f64, f64)) -> Result<ClickBoxes, SegmentError> {
         let (width, height) = frame.dimensions();
         if !(0.0..width as f64).contains(&click.0) || !(0.0..height as f64).contains(&click.1) {
             return Err(SegmentError::OutsideFrame {
@@ -27,7 +27,10 @@ impl ClickSegmenter for SquareSegmenter {
             });
         }
         self.clicks.borrow_mut().push(click);
-        Ok(BBox::from_center(click.0, click.1, 10.0, 10.0))
+        Ok(ClickBoxes {
+            train: BBox::from_center(click.0, click.1, 10.0, 10.0),
+            track: BBox::from_center(click.0, click.1, 8.0, 8.0),
+        })
     }
 }
 
@@ -391,4 +394,31 @@ fn a_tracked_frame_the_detector_already_gets_right_skips_its_round() {
     let mut e = extended(&seg, &[Ok(tracked)], skip, &[]);
     e.annotate(&frame(), CLICK).unwrap();
     assert!(e.advance(&frame()).unwrap().trained());
+}
+
+#[test]
+fn a_tight_start_tracks_from_the_tight_box_and_trains_on_the_paper_box() {
+    let seg = SquareSegmenter::default();
+    let tracked = BBox::new(30.0, 20.0, 16.0, 8.0);
+    let tight = Extensions {
+        tight_start: true,
+        ..Extensions::default()
+    };
+    let mut e = extended(&seg, &[Ok(tracked)], tight, &[]);
+    let step = e.annotate(&frame(), CLICK).unwrap();
+    let (train, start) = (
+        BBox::from_center(20.0, 30.0, 10.0, 10.0),
+        BBox::from_center(20.0, 30.0, 8.0, 8.0),
+    );
+    assert_eq!(tracker(&e).inits, [start]);
+    assert_eq!(step.tracker, Some(Ok(start)));
+    assert_eq!(step.round, RoundOutcome::Started(train));
+    // A tracked frame trains on the paper's box at the tracked centre too.
+    e.advance(&frame()).unwrap();
+    let (cx, cy) = tracked.center();
+    assert_eq!(e.runner().rounds, [train, BBox::from_center(cx, cy, 10.0, 10.0)]);
+    // A drawn box is both.
+    let drawn = BBox::new(5.0, 6.0, 12.0, 9.0);
+    e.annotate(&frame(), Annotation::Box(drawn)).unwrap();
+    assert_eq!(tracker(&e).inits[1], drawn);
 }

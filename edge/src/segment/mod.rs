@@ -63,6 +63,8 @@ pub struct SegmentResult {
     /// The selected region's box before the fallback and enlargement rules
     /// (`None` when the mask was empty).
     pub region: Option<BBox>,
+    /// The box a tracker starts from ([`postprocess::track_box`]).
+    pub track_box: BBox,
     /// The mask of the last window the network saw.
     pub mask: WindowMask,
     /// Windows tried (1 unless the object reached the window's edge).
@@ -167,13 +169,15 @@ impl Segmenter {
                     windows += 1;
                 }
                 None => {
+                    let bbox = postprocess::finish_box(region, click, frame);
                     return Ok(SegmentResult {
-                        bbox: postprocess::finish_box(region, click, frame),
+                        bbox,
+                        track_box: postprocess::track_box(region, bbox, frame),
                         region,
                         mask,
                         windows,
                         ms: start.elapsed().as_secs_f64() * 1e3,
-                    })
+                    });
                 }
             }
         }

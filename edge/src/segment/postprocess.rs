@@ -24,6 +24,10 @@ pub const THIN_SHARE: f64 = 0.1;
 /// Growth of both sides of a thin box.
 pub const THIN_GROWTH: f64 = 1.2;
 
+/// Growth of both sides of the region's box for a tracker to start from
+/// ([`track_box`]).
+pub const TRACK_GROWTH: f64 = 1.05;
+
 /// A binary mask over a window of the frame: non-zero pixels are object.
 #[derive(Clone, Debug, PartialEq)]
 pub struct WindowMask {
@@ -160,6 +164,24 @@ pub fn finish_box(region: Option<BBox>, click: (f64, f64), frame: (u32, u32)) ->
     })
 }
 
+/// The box a tracker starts from for a click: the clicked region's box
+/// grown by [`TRACK_GROWTH`] and clipped to the `frame`, or `trained` (the
+/// paper's box) when there is no region. The paper's 20 % growth of thin
+/// boxes helps the detector's training but starts a tracker at an IoU of
+/// at most 0.69 with the object, so a little drift then crosses the
+/// scripted user's 0.5. Over the 20 rendered folders of seeds 1-5 (`track
+/// --init click|region`), tracking clicks fall from 634 with the paper's
+/// box to 555, 504, 521 and 578 with growths of 1, 1.05, 1.1 and 1.15.
+pub fn track_box(region: Option<BBox>, trained: BBox, frame: (u32, u32)) -> BBox {
+    region
+        .and_then(|r| {
+            let (cx, cy) = r.center();
+            BBox::from_center(cx, cy, r.w * TRACK_GROWTH, r.h * TRACK_GROWTH)
+                .clip(frame.0 as f64, frame.1 as f64)
+        })
+        .unwrap_or(trained)
+}
+
 /// The whole post-processing: the box for `click` (frame coordinates) from
 /// `window`'s mask on a frame of size `frame`.
 pub fn click_box(window: &WindowMask, click: (f64, f64), frame: (u32, u32)) -> BBox {
@@ -179,6 +201,19 @@ mod tests {
                 .any(|&(x0, y0, x1, y1)| (x0..x1).contains(&x) && (y0..y1).contains(&y));
             Luma([if inside { 255 } else { 0 }])
         })
+    }
+
+    #[test]
+    fn the_track_box_is_the_region_grown_a_little_or_the_trained_box() {
+        let trained = BBox::new(1.0, 2.0, 30.0, 30.0);
+        let region = BBox::new(100.0, 100.0, 20.0, 10.0);
+        let b = track_box(Some(region), trained, (640, 480));
+        assert_eq!(b.center(), region.center());
+        assert!((b.w - 21.0).abs() < 1e-9 && (b.h - 10.5).abs() < 1e-9, "{b:?}");
+        assert_eq!(track_box(None, trained, (640, 480)), trained);
+        // Clipped at the frame's edge.
+        let edge = track_box(Some(BBox::new(630.0, 0.0, 10.0, 10.0)), trained, (640, 480));
+        assert!(edge.x + edge.w <= 640.0 && edge.y >= 0.0, "{edge:?}");
     }
 
     #[test]

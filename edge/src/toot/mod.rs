@@ -94,6 +94,7 @@ impl Strategy {
         Extensions {
             reacquire: (self == Strategy::TrackReacquire).then(Reacquire::default),
             skip_known: (self == Strategy::TrackSelect).then(SkipKnown::default),
+            tight_start: false,
         }
     }
 }

@@ -12,7 +12,7 @@ use super::rounds::{self, Row, Timeline};
 use super::user::feed;
 use super::{Strategy, TestSet, TootError};
 use crate::detect::{Detector, SsdConfig};
-use crate::engine::{ClickSegmenter, Counters, Engine};
+use crate::engine::{ClickSegmenter, Counters, Engine, Extensions};
 use crate::sequence::Sequence;
 use crate::track::{MedianFlow, MedianFlowParams};
 use crate::train::{AdamParams, RoundNorm, Trainer};
@@ -117,6 +117,9 @@ pub struct Benchmark {
     pub eval_every: usize,
     /// The final performance `P_f` the clicks are counted to, if any.
     pub p_f: Option<f64>,
+    /// Start the tracker from a click's tight box (beyond the paper; see
+    /// [`Extensions::tight_start`]).
+    pub tight_start: bool,
 }
 
 /// The contract's figures of a benchmark, over the runs' mean timeline.
@@ -296,7 +299,11 @@ impl Benchmark {
             .strategy
             .tracks()
             .then(|| MedianFlow::new(MedianFlowParams::default()));
-        let mut engine = Engine::with_extensions(segmenter, tracker, trainer, self.strategy.extensions());
+        let extensions = Extensions {
+            tight_start: self.tight_start,
+            ..self.strategy.extensions()
+        };
+        let mut engine = Engine::with_extensions(segmenter, tracker, trainer, extensions);
         let mut rows = Vec::with_capacity(train.frames.len() + 1);
         let before = Row {
             round: 0,

@@ -4,7 +4,7 @@
 use super::rounds::{self, write_csv, ROUNDS_HEADER};
 use super::*;
 use crate::detect::SsdConfig;
-use crate::engine::ClickSegmenter;
+use crate::engine::{ClickBoxes, ClickSegmenter};
 use crate::geometry::BBox;
 use crate::scenario::{Phase, Scenario, ScenarioName, ScenarioSpec};
 use crate::segment::SegmentError;
@@ -31,8 +31,11 @@ fn square(click: (f64, f64)) -> BBox {
 }
 
 impl ClickSegmenter for SquareSegmenter {
-    fn click_box(&self, _: &RgbImage, click: (f64, f64)) -> Result<BBox, SegmentError> {
-        Ok(square(click))
+    fn click_boxes(&self, _: &RgbImage, click: (f64, f64)) -> Result<ClickBoxes, SegmentError> {
+        Ok(ClickBoxes {
+            train: square(click),
+            track: square(click),
+        })
     }
 }
 
@@ -61,6 +64,7 @@ fn bench(strategy: Strategy, runs: usize) -> Benchmark {
         seed: 4,
         eval_every: 3,
         p_f: None,
+        tight_start: false,
     }
 }
 

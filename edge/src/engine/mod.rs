@@ -201,7 +201,9 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
     }
 
     /// `frame` with the user's `annotation` on it: the target's box (from
-    /// the segmenter for a click), the tracker started on it, and a round.
+    /// the segmenter for a click), the tracker started on it (on the
+    /// click's tight box with [`Extensions::tight_start`]), and a round on
+    /// it.
     pub fn annotate(&mut self, frame: &Arc<RgbImage>, annotation: Annotation) -> Result<Step, EngineError> {
         let (target, start) = match annotation {
             Annotation::Click { x, y } => {

@@ -310,6 +310,13 @@ mod tests {
         trainer
     }
 
+    /// The sum of `|a - b|`.
+    fn abs_diff(a: &Tensor, b: &Tensor) -> f32 {
+        (a - b)
+            .and_then(|d| d.abs()?.sum_all()?.to_scalar::<f32>())
+            .unwrap()
+    }
+
     #[test]
     fn light_600_takes_over_light_but_its_first_two_layers() {
         let dev = Device::Cpu;
@@ -327,22 +334,13 @@ mod tests {
         );
         assert!(kept.iter().any(|n| *n == "layers.1.conv.weight"));
         assert_eq!(copied.len(), light.len() - 1);
-        let same = |a: &Tensor, b: &Tensor| {
-            (a - b)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap()
-                == 0.0
-        };
-        assert!(same(
-            &weights["layers.3.conv.weight"],
-            &light["layers.2.conv.weight"]
-        ));
-        assert!(same(&weights["conf.0.weight"], &light["conf.0.weight"]));
+        let moved = [
+            ("layers.3.conv.weight", "layers.2.conv.weight"),
+            ("conf.0.weight", "conf.0.weight"),
+        ];
+        for (to, from) in moved {
+            assert_eq!(abs_diff(&weights[to], &light[from]), 0.0, "{to}");
+        }
     }
 
     #[test]
@@ -360,15 +358,7 @@ mod tests {
         let (a, b) = (trainer.weights().unwrap(), loaded.weights().unwrap());
         assert_eq!(a.len(), b.len());
         for (name, t) in &a {
-            let diff = (t - &b[name])
-                .unwrap()
-                .abs()
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
-            assert_eq!(diff, 0.0, "{name}");
+            assert_eq!(abs_diff(t, &b[name]), 0.0, "{name}");
         }
         let moments = loaded.adam().moments();
         let v = &moments["v.layers.0.conv.weight"];

@@ -42,6 +42,12 @@ impl BBox {
         Self::new(self.x * sx, self.y * sy, self.w * sx, self.h * sy)
     }
 
+    /// The box with both sides times `factor`, about the same centre.
+    pub fn grown(&self, factor: f64) -> Self {
+        let (cx, cy) = self.center();
+        Self::from_center(cx, cy, self.w * factor, self.h * factor)
+    }
+
     /// The box in units of a `width x height` frame (the frame is `1 x 1`).
     pub fn relative_to(&self, width: f64, height: f64) -> Self {
         Self::new(self.x / width, self.y / height, self.w / width, self.h / height)

@@ -147,7 +147,11 @@ fn replay_with_clicks(args: &Args, seq: &Sequence, tracker: &mut MedianFlow) -> 
             let tight = args.init == Init::Region;
             replay(seq, tracker, |image, truth| {
                 let s = segmenter.box_for_click(image, truth.center())?;
-                Ok::<_, SegmentError>(if tight { s.track_box } else { s.bbox })
+                Ok::<_, SegmentError>(if tight {
+                    s.track_box(image.dimensions())
+                } else {
+                    s.bbox
+                })
             })
             .with_context(context)
         }

@@ -36,7 +36,7 @@ impl ClickSegmenter for Segmenter {
         let result = self.box_for_click(frame, click)?;
         Ok(ClickBoxes {
             train: result.bbox,
-            track: result.track_box,
+            track: result.track_box(frame.dimensions()),
         })
     }
 }

@@ -63,14 +63,20 @@ pub struct SegmentResult {
     /// The selected region's box before the fallback and enlargement rules
     /// (`None` when the mask was empty).
     pub region: Option<BBox>,
-    /// The box a tracker starts from ([`postprocess::track_box`]).
-    pub track_box: BBox,
     /// The mask of the last window the network saw.
     pub mask: WindowMask,
     /// Windows tried (1 unless the object reached the window's edge).
     pub windows: usize,
     /// Wall time of the whole click, in milliseconds.
     pub ms: f64,
+}
+
+impl SegmentResult {
+    /// The box a tracker starts from on a frame of size `frame` (width,
+    /// height; [`postprocess::track_box`]).
+    pub fn track_box(&self, frame: (u32, u32)) -> BBox {
+        postprocess::track_box(self.region, self.bbox, frame)
+    }
 }
 
 /// Copies `tensors` into `varmap`'s variables after checking that the names
@@ -169,10 +175,8 @@ impl Segmenter {
                     windows += 1;
                 }
                 None => {
-                    let bbox = postprocess::finish_box(region, click, frame);
                     return Ok(SegmentResult {
-                        bbox,
-                        track_box: postprocess::track_box(region, bbox, frame),
+                        bbox: postprocess::finish_box(region, click, frame),
                         region,
                         mask,
                         windows,

@@ -149,8 +149,7 @@ pub fn finish_box(region: Option<BBox>, click: (f64, f64), frame: (u32, u32)) ->
     let (fw, fh) = (frame.0 as f64, frame.1 as f64);
     let mut b = region.unwrap_or_else(|| BBox::from_center(click.0, click.1, FALLBACK_SIDE, FALLBACK_SIDE));
     if b.w.min(b.h) < THIN_SHARE * fw.min(fh) {
-        let (cx, cy) = b.center();
-        b = BBox::from_center(cx, cy, b.w * THIN_GROWTH, b.h * THIN_GROWTH);
+        b = b.grown(THIN_GROWTH);
     }
     // A click inside the frame always leaves some box; the fallback keeps
     // the click's own pixel for clicks at the very edge.
@@ -174,11 +173,7 @@ pub fn finish_box(region: Option<BBox>, click: (f64, f64), frame: (u32, u32)) ->
 /// box to 555, 504, 521 and 578 with growths of 1, 1.05, 1.1 and 1.15.
 pub fn track_box(region: Option<BBox>, trained: BBox, frame: (u32, u32)) -> BBox {
     region
-        .and_then(|r| {
-            let (cx, cy) = r.center();
-            BBox::from_center(cx, cy, r.w * TRACK_GROWTH, r.h * TRACK_GROWTH)
-                .clip(frame.0 as f64, frame.1 as f64)
-        })
+        .and_then(|r| r.grown(TRACK_GROWTH).clip(frame.0 as f64, frame.1 as f64))
         .unwrap_or(trained)
 }
 

@@ -58,9 +58,15 @@ fn writer_round_trips_frames_truth_and_metadata() {
         height: 48,
         frames: 2,
     };
+    let lookalikes = [
+        vec![BBox::new(30.0, 4.0, 8.0, 6.5), BBox::new(2.0, 30.0, 9.0, 7.0)],
+        vec![],
+    ];
+    writer.write_lookalikes(&lookalikes).unwrap();
     writer.finish(&gt, Some(&meta)).unwrap();
     let seq = Sequence::open(tmp.path()).unwrap();
     assert_eq!(seq.groundtruth(), &gt);
+    assert_eq!(seq.lookalikes(), Some(&lookalikes[..]));
     assert_eq!(seq.metadata(), Some(&meta));
     assert_eq!(seq.frame(1).unwrap().dimensions(), (64, 48));
 }
@@ -82,6 +88,21 @@ fn writer_refuses_missing_frames_and_wrong_truth_length() {
         .unwrap_err()
         .to_string()
         .contains("2 ground-truth lines for 1 frames"));
+}
+
+#[test]
+fn look_alikes_are_optional_but_must_cover_every_frame() {
+    let tmp = tempfile::tempdir().unwrap();
+    otb_folder(tmp.path(), 3, "1,2,3,4\n1,2,3,4\n1,2,3,4\n");
+    assert_eq!(Sequence::open(tmp.path()).unwrap().lookalikes(), None);
+    std::fs::write(tmp.path().join("lookalikes.txt"), "1,2,3,4\n\n").unwrap();
+    let err = open_err(tmp.path());
+    assert!(
+        err.contains("lookalikes.txt") && err.contains("2 ground-truth lines for 3 frames"),
+        "{err}"
+    );
+    std::fs::write(tmp.path().join("lookalikes.txt"), "1,2,3,4;5,6,7\n\n\n").unwrap();
+    assert!(open_err(tmp.path()).contains("lookalikes.txt:1: expected 4 fields"));
 }
 
 #[test]

@@ -1,7 +1,10 @@
 //! The pieces of the offline pipeline working together on a rendered
 //! scenario: renderer -> sequence folder -> reader -> AP and tracker replay.
 
-use clickbait_edge::metrics::{read_detections, voc07_ap, write_detections, Detection};
+use clickbait_edge::geometry::BBox;
+use clickbait_edge::metrics::{
+    lookalike_confusion, read_detections, voc07_ap, voc_overlap, write_detections, Detection,
+};
 use clickbait_edge::scenario::{Phase, Scenario, ScenarioName, ScenarioSpec};
 use clickbait_edge::sequence::Sequence;
 use clickbait_edge::track::{replay, MedianFlow, MedianFlowParams};
@@ -63,7 +66,7 @@ fn ground_truth_as_detections_scores_ap_one_through_the_csv() {
     let shifted: Vec<Detection> = read
         .iter()
         .map(|d| Detection {
-            bbox: clickbait_edge::geometry::BBox {
+            bbox: BBox {
                 x: d.bbox.x + d.bbox.w / 2.0,
                 ..d.bbox
             },
@@ -71,6 +74,35 @@ fn ground_truth_as_detections_scores_ap_one_through_the_csv() {
         })
         .collect();
     assert_eq!(voc07_ap(seq.groundtruth(), &shifted).ap, 0.0);
+
+    // The renderer marks the look-alikes; firing on them above the target
+    // costs AP, all of which their confusion measure gives back. (A car in
+    // convoy behind the target starts on top of it, its route clamped at the
+    // start: such a box matches the target instead.)
+    let lookalikes = seq.lookalikes().expect("rendered folders mark their look-alikes");
+    let on_target = |index: usize, b: &BBox| seq.truth(index).is_some_and(|t| voc_overlap(b, &t) > 0.5);
+    let fooled: Vec<Detection> = lookalikes
+        .iter()
+        .enumerate()
+        .flat_map(|(index, boxes)| {
+            boxes
+                .iter()
+                .filter(move |b| !on_target(index, b))
+                .map(move |&bbox| Detection {
+                    index,
+                    score: 2.0,
+                    bbox,
+                })
+        })
+        .collect();
+    let on_lookalikes = fooled.len();
+    assert!(on_lookalikes > 0, "the convoy look-alike is in view");
+    let fooled = [fooled, read].concat();
+    let c = lookalike_confusion(seq.groundtruth(), lookalikes, &fooled);
+    assert!(voc07_ap(seq.groundtruth(), &fooled).ap < 1.0);
+    assert_eq!(c.on_lookalikes, on_lookalikes);
+    assert!((c.ap_without_lookalikes - 1.0).abs() < 1e-9, "{c:?}");
+    assert_eq!(c.top_lookalikes, on_lookalikes.min(positives));
 }
 
 #[test]

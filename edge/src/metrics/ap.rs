@@ -51,21 +51,13 @@ pub struct AveragePrecision {
 /// `groundtruth` has no target to match and counts as a false positive.
 pub fn voc07_ap(groundtruth: &[Option<BBox>], detections: &[Detection]) -> AveragePrecision {
     let positives = groundtruth.iter().flatten().count();
-    let mut by_score: Vec<&Detection> = detections.iter().collect();
-    by_score.sort_by(|a, b| b.score.total_cmp(&a.score));
-
-    let mut taken = vec![false; groundtruth.len()];
     let mut true_positives = 0usize;
     // (recall, precision) after each detection, in score order.
-    let curve: Vec<(f64, f64)> = by_score
+    let curve: Vec<(f64, f64)> = ranked_matches(groundtruth, detections)
         .iter()
         .enumerate()
-        .map(|(rank, d)| {
-            let truth = groundtruth.get(d.index).copied().flatten();
-            if truth.is_some_and(|t| voc_overlap(&d.bbox, &t) > IOU_THRESHOLD) && !taken[d.index] {
-                taken[d.index] = true;
-                true_positives += 1;
-            }
+        .map(|(rank, &(_, hit))| {
+            true_positives += hit as usize;
             let tp = true_positives as f64;
             (tp / positives as f64, tp / (rank + 1) as f64)
         })
@@ -89,6 +81,29 @@ pub fn voc07_ap(groundtruth: &[Option<BBox>], detections: &[Detection]) -> Avera
         positives,
         detections: detections.len(),
     }
+}
+
+/// The detections in descending score order (ties in input order), each with
+/// whether it is a true positive under `voc_eval`'s greedy matching (see the
+/// [module docs](self)).
+pub fn ranked_matches<'a>(
+    groundtruth: &[Option<BBox>],
+    detections: &'a [Detection],
+) -> Vec<(&'a Detection, bool)> {
+    let mut by_score: Vec<&Detection> = detections.iter().collect();
+    by_score.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut taken = vec![false; groundtruth.len()];
+    by_score
+        .into_iter()
+        .map(|d| {
+            let truth = groundtruth.get(d.index).copied().flatten();
+            let hit = truth.is_some_and(|t| voc_overlap(&d.bbox, &t) > IOU_THRESHOLD) && !taken[d.index];
+            if hit {
+                taken[d.index] = true;
+            }
+            (d, hit)
+        })
+        .collect()
 }
 
 /// IoU of the detection `a` and the ground truth `b` in VOC's

@@ -256,21 +256,28 @@ impl Canvas {
         ))
     }
 
-    /// The box of the pixels labelled `label` and their count.
-    pub fn labelled_extent(&self, label: u16) -> Option<(BBox, usize)> {
+    /// The box and pixel count of each label `1..=labels` (entry `k` for
+    /// label `k + 1`; `None` where no pixel carries it), in one pass.
+    pub fn labelled_extents(&self, labels: u16) -> Vec<Option<(BBox, usize)>> {
         let w = self.width as usize;
-        let mut b = [usize::MAX, usize::MAX, 0, 0];
-        let mut count = 0;
-        for (i, _) in self.labels.iter().enumerate().filter(|(_, &l)| l == label) {
-            let (x, y) = (i % w, i / w);
-            b = [b[0].min(x), b[1].min(y), b[2].max(x + 1), b[3].max(y + 1)];
-            count += 1;
+        let mut found = vec![([usize::MAX, usize::MAX, 0, 0], 0usize); labels as usize];
+        for (i, &l) in self.labels.iter().enumerate() {
+            if let Some((b, count)) = (l as usize).checked_sub(1).and_then(|k| found.get_mut(k)) {
+                let (x, y) = (i % w, i / w);
+                *b = [b[0].min(x), b[1].min(y), b[2].max(x + 1), b[3].max(y + 1)];
+                *count += 1;
+            }
         }
-        (count > 0).then(|| {
-            (
-                BBox::from_corners(b[0] as f64, b[1] as f64, b[2] as f64, b[3] as f64),
-                count,
-            )
-        })
+        found
+            .into_iter()
+            .map(|(b, count)| {
+                (count > 0).then(|| {
+                    (
+                        BBox::from_corners(b[0] as f64, b[1] as f64, b[2] as f64, b[3] as f64),
+                        count,
+                    )
+                })
+            })
+            .collect()
     }
 }

@@ -144,6 +144,10 @@ pub struct RenderedFrame {
     pub truth: Option<BBox>,
     /// Visible share of the target's projected area.
     pub visible: f64,
+    /// The visible boxes of the target's look-alikes (same colour, other
+    /// details), each at least [`MIN_VISIBLE`] visible: the detections a
+    /// detector must learn not to make.
+    pub lookalikes: Vec<BBox>,
 }
 
 /// Why a scenario could not be written.
@@ -268,28 +272,39 @@ impl Scenario {
             }
             for (k, a) in actors.iter().enumerate() {
                 let pose = a.poses[index];
-                let is_target = k + 1 == actors.len();
                 if visible(pose.position, 20.0) {
                     canvas.draw(
                         &cam,
                         &world.sprites[a.sprite(index)],
                         at(pose.position, pose.heading),
-                        is_target.then_some(1),
+                        self.label_of(k, actors.len()),
                     );
                 }
             }
         }
-        let target = self.plan.target.poses[index];
-        let sprite = &world.sprites[self.plan.target.sprite(index)];
-        let ppm = cam.pixels_per_metre(target.position[0], target.position[1]);
-        let projected_area = sprite.area as f64 * ppm * ppm;
-        let (truth, visible) = match canvas.labelled_extent(1) {
+        // The target is label 1, look-alike k label k + 2.
+        let extents = canvas.labelled_extents(1 + self.plan.lookalikes.len() as u16);
+        let visible_share = |actor: &plan::Actor, count: usize| {
+            let pose = actor.poses[index];
+            let ppm = cam.pixels_per_metre(pose.position[0], pose.position[1]);
+            let projected_area = world.sprites[actor.sprite(index)].area as f64 * ppm * ppm;
+            (count as f64 / projected_area.max(1e-9)).min(1.0)
+        };
+        let (truth, visible) = match extents[0] {
             Some((b, count)) => {
-                let share = (count as f64 / projected_area.max(1e-9)).min(1.0);
+                let share = visible_share(&self.plan.target, count);
                 ((share >= MIN_VISIBLE).then_some(b), share)
             }
             None => (None, 0.0),
         };
+        let lookalikes = self.plan.others[self.plan.lookalikes.clone()]
+            .iter()
+            .zip(&extents[1..])
+            .filter_map(|(actor, extent)| {
+                let (b, count) = (*extent)?;
+                (visible_share(actor, count) >= MIN_VISIBLE).then_some(b)
+            })
+            .collect();
         let scale = w as f64 / plan::REFERENCE_WIDTH;
         let smear = self.plan.smear[index];
         effects::motion_blur(&mut canvas, [smear[0] * scale, smear[1] * scale]);
@@ -308,11 +323,24 @@ impl Scenario {
             image: effects::develop(&canvas, &cam, &exposure),
             truth,
             visible,
+            lookalikes,
+        }
+    }
+
+    /// The mask label of actor `k` of `count` (the others in drawing order,
+    /// then the target): 1 for the target, `j + 2` for the `j`-th look-alike,
+    /// none for the rest.
+    fn label_of(&self, k: usize, count: usize) -> Option<u16> {
+        let lookalikes = &self.plan.lookalikes;
+        if k + 1 == count {
+            Some(1)
+        } else {
+            lookalikes.contains(&k).then(|| (k - lookalikes.start) as u16 + 2)
         }
     }
 
     /// Renders every frame in parallel into the sequence folder `dir`
-    /// (frames, ground truth, `scenario.json`), calling `on_frame` once per
+    /// (frames, ground truth, look-alikes, `scenario.json`), calling `on_frame` once per
     /// frame (from any thread, in any order). Returns the ground truth.
     pub fn write(
         &self,
@@ -321,15 +349,18 @@ impl Scenario {
     ) -> Result<Vec<Option<BBox>>, ScenarioError> {
         let writer =
             SequenceWriter::create(dir, self.spec.frames)?.with_jpeg_quality(self.recipe.jpeg_quality);
-        let truth = (0..self.spec.frames)
+        let (truth, lookalikes): (Vec<_>, Vec<_>) = (0..self.spec.frames)
             .into_par_iter()
             .map(|i| {
                 let frame = self.render(i);
                 writer.write_frame(i, &frame.image)?;
                 on_frame(i, &frame);
-                Ok(frame.truth)
+                Ok((frame.truth, frame.lookalikes))
             })
-            .collect::<Result<Vec<_>, SequenceError>>()?;
+            .collect::<Result<Vec<_>, SequenceError>>()?
+            .into_iter()
+            .unzip();
+        writer.write_lookalikes(&lookalikes)?;
         writer.finish(&truth, Some(&self.metadata()))?;
         Ok(truth)
     }

@@ -216,8 +216,9 @@ pub fn render_object_scene(seed: u64, index: u64, width: u32, height: u32) -> Ob
     // Keep the objects visible enough; renumber their mask labels in order.
     let mut relabel = vec![0u16; placed.len() + 1];
     let mut objects = Vec::new();
-    for (k, (kind, sprite, at, _)) in placed.iter().enumerate() {
-        let Some((bbox, count)) = canvas.labelled_extent(k as u16 + 1) else {
+    let extents = canvas.labelled_extents(placed.len() as u16);
+    for (k, ((kind, sprite, at, _), extent)) in placed.iter().zip(extents).enumerate() {
+        let Some((bbox, count)) = extent else {
             continue;
         };
         let ppm = cam.pixels_per_metre(at.position[0], at.position[1]);

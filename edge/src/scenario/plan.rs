@@ -15,6 +15,7 @@ use crate::geometry::BBox;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use std::f64::consts::{FRAC_PI_2, TAU};
+use std::ops::Range;
 
 /// The image width the recipes' pixel sizes refer to.
 pub const REFERENCE_WIDTH: f64 = 720.0;
@@ -76,6 +77,8 @@ pub struct Plan {
     pub target: Actor,
     /// Everyone else, in drawing order.
     pub others: Vec<Actor>,
+    /// Which of `others` are the target's look-alikes.
+    pub lookalikes: Range<usize>,
     /// The camera in each frame.
     pub cameras: Vec<CameraPose>,
     /// Image motion of the scene during each frame's exposure, pixels at the
@@ -108,10 +111,11 @@ impl Plan {
         let frames = frames.max(1);
         let mut r = rng(&[seed, name as u64, 0x91a7]);
         let mut look_rng = rng(&[target_seed, name as u64, 0x7a6e]);
-        let (target, others) = match name {
+        let (target, others, lookalikes) = match name {
             ScenarioName::CarChaser => {
                 let look = CarLook::target(&mut look_rng);
-                plan_traffic(recipe, frames, world, &mut r, Some(look))
+                let (target, others) = plan_traffic(recipe, frames, world, &mut r, Some(look));
+                (target, others, 0..recipe.lookalikes)
             }
             ScenarioName::PersonFinder => {
                 let look = PersonLook::target(&mut look_rng);
@@ -127,8 +131,9 @@ impl Plan {
                     &mut r,
                     None,
                 );
+                let lookalikes = cars.len()..cars.len() + recipe.lookalikes;
                 others.splice(0..0, cars);
-                (target, others)
+                (target, others, lookalikes)
             }
         };
         place_route_occluders(name, recipe, &target, world, &mut r);
@@ -154,6 +159,7 @@ impl Plan {
         Self {
             target,
             others,
+            lookalikes,
             cameras,
             smear,
             exposure,

@@ -59,6 +59,43 @@ fn truth_is_the_visible_part_of_the_projected_target() {
     }
 }
 
+#[test]
+fn look_alikes_are_marked_where_they_are_drawn() {
+    let s = small(ScenarioName::CarChaser, Phase::Train, 3, 12);
+    let plan = s.plan();
+    assert_eq!(
+        plan.lookalikes.len(),
+        recipe::Recipe::of(ScenarioName::CarChaser, Phase::Train).lookalikes
+    );
+    let mut marked = 0;
+    for i in 0..12 {
+        let frame = s.render(i);
+        let cam = Camera::new(&plan.cameras[i], 96, 96);
+        // Each box lies inside the unoccluded projection of some look-alike.
+        for b in &frame.lookalikes {
+            let inside = plan.others[plan.lookalikes.clone()].iter().any(|a| {
+                let extent = s.world().sprites[a.sprite(i)].extent;
+                plan::projected_corners(&cam, &a.poses[i], [extent[0] as f64, extent[1] as f64]).is_some_and(
+                    |p| {
+                        b.x >= p.x.floor() - 1.0
+                            && b.right() <= p.right().ceil() + 1.0
+                            && b.y >= p.y.floor() - 1.0
+                            && b.bottom() <= p.bottom().ceil() + 1.0
+                    },
+                )
+            });
+            assert!(inside, "frame {i}: {b:?} is no look-alike's");
+            assert!(
+                frame.truth.is_none_or(|t| t.iou(b) < 0.5),
+                "frame {i}: {b:?} is the target"
+            );
+        }
+        marked += frame.lookalikes.len();
+    }
+    // The convoy look-alike drives 12-40 m from the target, so it is in view.
+    assert!(marked > 0, "no look-alike in 12 frames");
+}
+
 /// A full-length timeline of one phase: its world (coarse terrain, no
 /// shadows) and plan.
 struct Timeline {

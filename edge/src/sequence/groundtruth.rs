@@ -76,6 +76,38 @@ pub fn format_groundtruth_line(b: Option<&BBox>) -> String {
     }
 }
 
+/// Parses a whole look-alikes file: one line per frame holding that frame's
+/// look-alike boxes, each `x,y,w,h` as in the ground truth, separated by `;`;
+/// an empty line for a frame without any. `path` only names the file in
+/// errors.
+pub fn parse_lookalikes(text: &str, path: &Path) -> Result<Vec<Vec<BBox>>, SequenceError> {
+    text.lines()
+        .enumerate()
+        .map(|(i, line)| {
+            line.split(';')
+                .filter(|b| !b.trim().is_empty())
+                .map(|b| match parse_line(b) {
+                    Ok(Some(b)) => Ok(b),
+                    Ok(None) => Err("an absent box among look-alikes (leave the line empty)".to_string()),
+                    Err(message) => Err(message),
+                })
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(|message| SequenceError::GroundTruth {
+                    path: path.to_path_buf(),
+                    line: i + 1,
+                    message,
+                })
+        })
+        .collect()
+}
+
+/// Formats one look-alikes line (no newline): the boxes as ground-truth
+/// boxes, separated by `;`.
+pub fn format_lookalikes_line(boxes: &[BBox]) -> String {
+    let boxes: Vec<String> = boxes.iter().map(|b| format_groundtruth_line(Some(b))).collect();
+    boxes.join(";")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -120,5 +152,22 @@ mod tests {
         let line = format_groundtruth_line(Some(&b));
         assert_eq!(parse(&line).unwrap(), vec![Some(b)]);
         assert_eq!(parse(&format_groundtruth_line(None)).unwrap(), vec![None]);
+    }
+
+    #[test]
+    fn lookalikes_round_trip_and_refuse_bad_boxes() {
+        let (a, b) = (BBox::new(1.0, 2.0, 3.0, 4.0), BBox::new(5.5, 6.0, 7.0, 8.25));
+        let text = [vec![a, b], vec![], vec![b]]
+            .iter()
+            .map(|boxes| format_lookalikes_line(boxes) + "\n")
+            .collect::<String>();
+        let path = Path::new("lookalikes.txt");
+        assert_eq!(
+            parse_lookalikes(&text, path).unwrap(),
+            vec![vec![a, b], vec![], vec![b]]
+        );
+        let error = |text| parse_lookalikes(text, path).unwrap_err().to_string();
+        assert!(error("1,2,3,4\n1,2,3").starts_with("lookalikes.txt:2: expected 4 fields"));
+        assert!(error("NaN,NaN,NaN,NaN").contains("an absent box"));
     }
 }

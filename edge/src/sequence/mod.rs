@@ -9,6 +9,9 @@
 //!                     `NaN,NaN,NaN,NaN` or `0,0,0,0` for a frame without the target
 //!                     (`groundtruth_rect.txt` is accepted as the same file)
 //! DIR/scenario.json   optional metadata
+//! DIR/lookalikes.txt  optional, rendered scenarios: one line per frame with
+//!                     the boxes of the target's look-alikes, `x,y,w,h;x,y,w,h`
+//!                     (empty where none is visible)
 //! ```
 //!
 //! [`Sequence::open`] checks the whole folder up front (every frame file exists
@@ -20,7 +23,7 @@ mod groundtruth;
 mod reader;
 mod writer;
 
-pub use groundtruth::{format_groundtruth_line, parse_groundtruth};
+pub use groundtruth::{format_groundtruth_line, format_lookalikes_line, parse_groundtruth, parse_lookalikes};
 pub use reader::Sequence;
 pub use writer::SequenceWriter;
 
@@ -35,6 +38,8 @@ pub const GROUNDTRUTH: &str = "groundtruth.txt";
 pub const GROUNDTRUTH_RECT: &str = "groundtruth_rect.txt";
 /// The optional metadata file.
 pub const METADATA: &str = "scenario.json";
+/// The optional file of the look-alikes' boxes.
+pub const LOOKALIKES: &str = "lookalikes.txt";
 
 /// The optional `scenario.json` of a sequence folder.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -124,7 +129,8 @@ pub enum SequenceError {
         /// What is wrong with it.
         message: String,
     },
-    /// The ground truth has a different number of lines from the frames.
+    /// A ground-truth file (the target's or the look-alikes') has a different
+    /// number of lines from the frames.
     #[error("{path}:{lines}: {lines} ground-truth lines for {frames} frames")]
     LineCount {
         /// The ground-truth file.

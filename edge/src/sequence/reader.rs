@@ -1,6 +1,9 @@
 //! Opening a sequence folder and decoding its frames on demand.
 
-use super::{parse_groundtruth, Metadata, SequenceError, GROUNDTRUTH, GROUNDTRUTH_RECT, IMG_DIR, METADATA};
+use super::{
+    parse_groundtruth, parse_lookalikes, Metadata, SequenceError, GROUNDTRUTH, GROUNDTRUTH_RECT, IMG_DIR,
+    LOOKALIKES, METADATA,
+};
 use crate::geometry::BBox;
 use image::RgbImage;
 use std::collections::VecDeque;
@@ -21,6 +24,7 @@ pub struct Sequence {
     dir: PathBuf,
     frames: Vec<PathBuf>,
     groundtruth: Vec<Option<BBox>>,
+    lookalikes: Option<Vec<Vec<BBox>>>,
     width: u32,
     height: u32,
     metadata: Option<Metadata>,
@@ -50,6 +54,21 @@ impl Sequence {
                 frames: frames.len(),
             });
         }
+        let lookalikes_path = dir.join(LOOKALIKES);
+        let lookalikes = if lookalikes_path.is_file() {
+            let text = fs::read_to_string(&lookalikes_path).map_err(SequenceError::io(&lookalikes_path))?;
+            let lookalikes = parse_lookalikes(&text, &lookalikes_path)?;
+            if lookalikes.len() != frames.len() {
+                return Err(SequenceError::LineCount {
+                    path: lookalikes_path,
+                    lines: lookalikes.len(),
+                    frames: frames.len(),
+                });
+            }
+            Some(lookalikes)
+        } else {
+            None
+        };
         let (width, height) = frame_header(&frames[0])?;
         for path in &frames {
             let (w, h) = frame_header(path)?;
@@ -79,6 +98,7 @@ impl Sequence {
             dir,
             frames,
             groundtruth,
+            lookalikes,
             width,
             height,
             metadata,
@@ -121,6 +141,12 @@ impl Sequence {
     /// The ground-truth box of frame `index` (0-based).
     pub fn truth(&self, index: usize) -> Option<BBox> {
         self.groundtruth.get(index).copied().flatten()
+    }
+
+    /// The boxes of the target's look-alikes in every frame, when the folder
+    /// has a `lookalikes.txt` (rendered scenarios do).
+    pub fn lookalikes(&self) -> Option<&[Vec<BBox>]> {
+        self.lookalikes.as_deref()
     }
 
     /// The parsed `scenario.json`, when the folder has one.

@@ -1,6 +1,9 @@
 //! Writing a sequence folder.
 
-use super::{format_groundtruth_line, Metadata, SequenceError, GROUNDTRUTH, IMG_DIR, METADATA};
+use super::{
+    format_groundtruth_line, format_lookalikes_line, Metadata, SequenceError, GROUNDTRUTH, IMG_DIR,
+    LOOKALIKES, METADATA,
+};
 use crate::geometry::BBox;
 use image::RgbImage;
 use std::fs;
@@ -32,7 +35,7 @@ impl SequenceWriter {
                 fs::remove_file(&path).map_err(SequenceError::io(&path))?;
             }
         }
-        for name in [GROUNDTRUTH, METADATA] {
+        for name in [GROUNDTRUTH, METADATA, LOOKALIKES] {
             let path = dir.join(name);
             if path.exists() {
                 fs::remove_file(&path).map_err(SequenceError::io(&path))?;
@@ -81,6 +84,23 @@ impl SequenceWriter {
                 source,
             })?;
         out.flush().map_err(SequenceError::io(&path))
+    }
+
+    /// Writes the look-alikes' boxes (one line per frame), atomically.
+    pub fn write_lookalikes(&self, lookalikes: &[Vec<BBox>]) -> Result<(), SequenceError> {
+        let path = self.dir.join(LOOKALIKES);
+        if lookalikes.len() != self.frames {
+            return Err(SequenceError::LineCount {
+                path,
+                lines: lookalikes.len(),
+                frames: self.frames,
+            });
+        }
+        let text: String = lookalikes
+            .iter()
+            .map(|boxes| format_lookalikes_line(boxes) + "\n")
+            .collect();
+        write_atomically(&path, text.as_bytes())
     }
 
     /// Writes the ground truth (one line per frame) and, when given, the

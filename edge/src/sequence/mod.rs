@@ -162,6 +162,18 @@ pub enum SequenceError {
 }
 
 impl SequenceError {
+    /// Refuses a ground-truth file of `path` with `lines` lines for `frames` frames.
+    pub(crate) fn check_line_count(path: &std::path::Path, lines: usize, frames: usize) -> Result<(), Self> {
+        if lines == frames {
+            return Ok(());
+        }
+        Err(SequenceError::LineCount {
+            path: path.to_path_buf(),
+            lines,
+            frames,
+        })
+    }
+
     pub(crate) fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> Self {
         let path = path.into();
         move |source| SequenceError::Io { path, source }

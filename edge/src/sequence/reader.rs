@@ -47,24 +47,12 @@ impl Sequence {
             .ok_or_else(|| SequenceError::NoGroundTruth(dir.clone()))?;
         let text = fs::read_to_string(&gt_path).map_err(SequenceError::io(&gt_path))?;
         let groundtruth = parse_groundtruth(&text, &gt_path)?;
-        if groundtruth.len() != frames.len() {
-            return Err(SequenceError::LineCount {
-                path: gt_path,
-                lines: groundtruth.len(),
-                frames: frames.len(),
-            });
-        }
+        SequenceError::check_line_count(&gt_path, groundtruth.len(), frames.len())?;
         let lookalikes_path = dir.join(LOOKALIKES);
         let lookalikes = if lookalikes_path.is_file() {
             let text = fs::read_to_string(&lookalikes_path).map_err(SequenceError::io(&lookalikes_path))?;
             let lookalikes = parse_lookalikes(&text, &lookalikes_path)?;
-            if lookalikes.len() != frames.len() {
-                return Err(SequenceError::LineCount {
-                    path: lookalikes_path,
-                    lines: lookalikes.len(),
-                    frames: frames.len(),
-                });
-            }
+            SequenceError::check_line_count(&lookalikes_path, lookalikes.len(), frames.len())?;
             Some(lookalikes)
         } else {
             None

@@ -89,13 +89,7 @@ impl SequenceWriter {
     /// Writes the look-alikes' boxes (one line per frame), atomically.
     pub fn write_lookalikes(&self, lookalikes: &[Vec<BBox>]) -> Result<(), SequenceError> {
         let path = self.dir.join(LOOKALIKES);
-        if lookalikes.len() != self.frames {
-            return Err(SequenceError::LineCount {
-                path,
-                lines: lookalikes.len(),
-                frames: self.frames,
-            });
-        }
+        SequenceError::check_line_count(&path, lookalikes.len(), self.frames)?;
         let text: String = lookalikes
             .iter()
             .map(|boxes| format_lookalikes_line(boxes) + "\n")
@@ -111,13 +105,7 @@ impl SequenceWriter {
         metadata: Option<&Metadata>,
     ) -> Result<PathBuf, SequenceError> {
         let gt_path = self.dir.join(GROUNDTRUTH);
-        if groundtruth.len() != self.frames {
-            return Err(SequenceError::LineCount {
-                path: gt_path,
-                lines: groundtruth.len(),
-                frames: self.frames,
-            });
-        }
+        SequenceError::check_line_count(&gt_path, groundtruth.len(), self.frames)?;
         for index in 0..self.frames {
             let path = self.frame_path(index);
             if !path.is_file() {

@@ -42,6 +42,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(|b| b.relative_to(w, h))
         .collect();
     let prior_coverage = coverage(&config.priors().generate(), &relative);
+    // Frames with a look-alike in view, where the folder marks them.
+    let lookalike_frames = seq
+        .lookalikes()
+        .map(|frames| frames.iter().filter(|boxes| !boxes.is_empty()).count());
     let summary = json!({
         "frames": seq.len(),
         "width": width,
@@ -50,6 +54,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "min_target_size": if sizes.is_empty() { None } else { Some(min_size) },
         "max_target_size": if sizes.is_empty() { None } else { Some(max_size) },
         "prior_coverage": prior_coverage,
+        "lookalike_frames": lookalike_frames,
         "metadata": seq.metadata(),
     });
     if args.json {
@@ -62,6 +67,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             prior_coverage.map_or("none".into(), |c| format!("{:.0} %", 100.0 * c)),
             config.name(),
         );
+        if let Some(n) = lookalike_frames {
+            println!("look-alikes of the target in view in {n} frames");
+        }
         Ok(())
     }
 }

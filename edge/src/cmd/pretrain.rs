@@ -34,7 +34,7 @@ struct DetectorArgs {
     /// `NAME.adam.safetensors`).
     #[arg(long)]
     out: PathBuf,
-    /// Detector configuration: ssd-light, ssd-light-600, ssd300-vgg16 or ssd-tiny.
+    /// Detector configuration: ssd-light, ssd-light-600, ssd-light-fine, ssd300-vgg16 or ssd-tiny.
     #[arg(long, default_value = "ssd-light")]
     model: SsdConfig,
     /// Total optimizer steps (a resumed run counts the steps already done).
@@ -64,9 +64,10 @@ struct DetectorArgs {
     resume: bool,
     /// Start from another detector's checkpoint, of this configuration or
     /// another: every tensor that plays the same part with the same shape is
-    /// copied (backbone layers counted from the last, so `ssd-light-600`
-    /// takes `ssd-light`'s stack but its first two layers); the rest keep
-    /// their fresh initialisation. Not with `--resume`.
+    /// copied (backbone layers and maps paired in order, so `ssd-light-600`
+    /// takes all of `ssd-light` but its second layer, `ssd-light-fine` all
+    /// but its new layer and map); the rest keep their fresh
+    /// initialisation. Not with `--resume`.
     #[arg(long, conflicts_with = "resume")]
     init: Option<PathBuf>,
     /// Also write the final weights here in half precision without the
@@ -189,7 +190,7 @@ fn warm_start(
     let reading = || format!("reading --init {}", init.display());
     let from = checkpoint::load_trainer(init, device, AdamParams::default(), 0).with_context(reading)?;
     let mut weights = trainer.weights()?;
-    let copied = checkpoint::transplant(&from.weights()?, from.config(), &mut weights, trainer.config());
+    let copied = checkpoint::transplant(&from.weights()?, &mut weights);
     anyhow::ensure!(
         !copied.is_empty(),
         "{} ({}) has no tensor that fits {}",

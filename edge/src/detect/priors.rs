@@ -57,6 +57,25 @@ impl PriorConfig {
         Self::ssd300_maps([12.0, 24.0, 48.0, 96.0, 160.0, 230.0, 300.0])
     }
 
+    /// [`PriorConfig::small_targets`] behind one finer map, 75 x 75 cells
+    /// (4 px of a 300 px input) of boxes from 6 px at ratios 1 and 2: with the
+    /// built-in test phases' targets of 9-114 px (car-chaser) and 3-41 px
+    /// (person-finder) in 720 px frames, a default box fits 68 % and 53 % of
+    /// them at the matching IoU, against 34 % and 11 %. 31 232 boxes.
+    pub fn fine_targets() -> Self {
+        let mut config = Self::small_targets();
+        config.layers.insert(
+            0,
+            PriorLayer {
+                size: 75,
+                scale: 6.0 / 300.0,
+                next_scale: 12.0 / 300.0,
+                ratios: vec![2.0],
+            },
+        );
+        config
+    }
+
     /// SSD300's six maps and ratios with box sizes `sizes` (pixels of a 300 px
     /// input; the last one only sets the extra square box of the last map).
     fn ssd300_maps(sizes: [f64; 7]) -> Self {
@@ -167,6 +186,17 @@ mod tests {
             assert_eq!(config.generate().len(), 8732);
             assert!((config.layers[0].scale * 300.0 - smallest).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn fine_targets_add_a_75_map_of_6_px_boxes_in_front() {
+        let (fine, small) = (PriorConfig::fine_targets(), PriorConfig::small_targets());
+        assert_eq!(fine.layers[1..], small.layers[..]);
+        assert_eq!((fine.layers[0].size, fine.layers[0].boxes_per_cell()), (75, 4));
+        assert!((fine.layers[0].scale * 300.0 - 6.0).abs() < 1e-9);
+        assert_eq!(fine.layers[0].next_scale, small.layers[0].scale);
+        assert_eq!(fine.count(), 75 * 75 * 4 + 8732);
+        assert_eq!(fine.generate().len(), 31_232);
     }
 
     #[test]

@@ -11,6 +11,8 @@
 //!   (see [`SsdConfig::Light`]);
 //! - `ssd-light-600`: the same stack on a 600 px input, with one more
 //!   stride-2 convolution in front, for targets too small at 300 px;
+//! - `ssd-light-fine`: the same stack with a seventh, finer map (75 x 75,
+//!   boxes from 6 px) for targets smaller than its smallest boxes;
 //! - `ssd-tiny`: some 40 thousand parameters on a 96 px input, for tests and
 //!   smoke runs of the training loop, never for results.
 
@@ -99,6 +101,12 @@ pub enum SsdConfig {
     /// the smallest) and the same heads; twice the pixels on each side for
     /// targets that are a few pixels at 300 px. 18 % more multiply-adds.
     Light600,
+    /// [`SsdConfig::Light`] with a seventh map in front, 75 x 75 cells after
+    /// one more 3x3 convolution of 32 channels at stride 4, whose boxes start
+    /// at 6 px ([`PriorConfig::fine_targets`]): it can match targets of
+    /// 5-10 px at the 300 px input, which Light's smallest, 12 px boxes fit
+    /// at an IoU of 0.25 at best. 3.6 times the default boxes.
+    LightFine,
     /// A toy for tests and `--quick` smoke runs: 96 x 96 input, five
     /// stride-2 convolutions of 8 to 32 channels with BatchNorm, three maps
     /// (12, 6, 3) with the SSD paper's regular default boxes. It exercises
@@ -109,10 +117,11 @@ pub enum SsdConfig {
 
 impl SsdConfig {
     /// Every configuration.
-    pub const ALL: [SsdConfig; 4] = [
+    pub const ALL: [SsdConfig; 5] = [
         SsdConfig::Ssd300Vgg16,
         SsdConfig::Light,
         SsdConfig::Light600,
+        SsdConfig::LightFine,
         SsdConfig::Tiny,
     ];
 
@@ -122,6 +131,7 @@ impl SsdConfig {
             SsdConfig::Ssd300Vgg16 => "ssd300-vgg16",
             SsdConfig::Light => "ssd-light",
             SsdConfig::Light600 => "ssd-light-600",
+            SsdConfig::LightFine => "ssd-light-fine",
             SsdConfig::Tiny => "ssd-tiny",
         }
     }
@@ -134,7 +144,7 @@ impl SsdConfig {
     /// Side of the square input, in pixels.
     pub fn input_size(&self) -> usize {
         match self {
-            SsdConfig::Ssd300Vgg16 | SsdConfig::Light => 300,
+            SsdConfig::Ssd300Vgg16 | SsdConfig::Light | SsdConfig::LightFine => 300,
             SsdConfig::Light600 => 600,
             SsdConfig::Tiny => 96,
         }
@@ -145,6 +155,7 @@ impl SsdConfig {
         match self {
             SsdConfig::Ssd300Vgg16 => PriorConfig::ssd300(),
             SsdConfig::Light | SsdConfig::Light600 => PriorConfig::small_targets(),
+            SsdConfig::LightFine => PriorConfig::fine_targets(),
             SsdConfig::Tiny => PriorConfig::regular(&TINY_MAPS, 0.2, 0.9),
         }
     }
@@ -195,13 +206,16 @@ impl SsdConfig {
                 l.extend([conv(128, 1, 1, 0, false), conv(256, 3, 1, 0, false), SOURCE]);
                 l
             }
-            SsdConfig::Light | SsdConfig::Light600 => {
+            SsdConfig::Light | SsdConfig::Light600 | SsdConfig::LightFine => {
                 let c = |out, s| conv(out, 3, s, 1, true);
                 let mut l = match self {
                     SsdConfig::Light600 => vec![c(16, 2)], // 600 -> 300
                     _ => vec![],
                 };
                 l.extend([c(16, 2), c(32, 2)]); // 300 -> 150 -> 75
+                if *self == SsdConfig::LightFine {
+                    l.extend([c(32, 1), SOURCE]); // 75
+                }
                 l.extend([c(64, 2), c(64, 1), c(64, 1), SOURCE]); // 38
                 l.extend([c(128, 2), c(128, 1), c(128, 1), SOURCE]); // 19
                 l.extend([c(256, 2), c(256, 1), SOURCE]); // 10
@@ -544,6 +558,21 @@ mod tests {
         assert_eq!(loc.dims(), [1, 8732, 4]);
         assert_eq!(conf.dims(), [1, 8732, NUM_CLASSES]);
         assert_eq!(SsdConfig::Light600.priors(), SsdConfig::Light.priors());
+        Ok(())
+    }
+
+    #[test]
+    fn light_fine_reads_a_75_map_first() -> Result<()> {
+        let dev = Device::Cpu;
+        let ssd = Ssd::new(
+            VarBuilder::from_varmap(&VarMap::new(), DType::F32, &dev),
+            SsdConfig::LightFine,
+        )?;
+        let x = Tensor::randn(0f32, 1.0, (1, 3, 300, 300), &dev)?;
+        let (loc, conf) = ssd.forward_t(&x, false)?;
+        assert_eq!(loc.dims(), [1, 31_232, 4]);
+        assert_eq!(conf.dims(), [1, 31_232, NUM_CLASSES]);
+        assert_eq!(SsdConfig::LightFine.priors().count(), 31_232);
         Ok(())
     }
 

@@ -256,37 +256,129 @@ pub fn load_trainer(
     Ok(trainer)
 }
 
-/// Copies into `to`, the weights of a `to_config` network, every tensor of
-/// `from`, a `from_config` network's, that plays the same part and has the
-/// same shape: heads by name, backbone layers counted from the last. So a
-/// configuration with extra layers in front ([`SsdConfig::Light600`]
-/// against [`SsdConfig::Light`]) takes over the other's whole stack but
-/// the layers whose input changed. Returns the names copied, sorted.
-pub fn transplant(
-    from: &HashMap<String, Tensor>,
-    from_config: SsdConfig,
-    to: &mut HashMap<String, Tensor>,
-    to_config: SsdConfig,
-) -> Vec<String> {
-    let shift = to_config.layers().len() as isize - from_config.layers().len() as isize;
-    let source_name = |name: &str| -> Option<String> {
-        let Some(rest) = name.strip_prefix("layers.") else {
-            return Some(name.to_string());
-        };
-        let (index, tail) = rest.split_once('.')?;
-        let index = index.parse::<isize>().ok()? - shift;
-        (index >= 0).then(|| format!("layers.{index}.{tail}"))
-    };
+/// Copies into `to`, a network's weights, every tensor of `from`, another
+/// network's, that plays the same part: the backbone layers
+/// (`layers.{i}.*`) and the head pairs of each map (`loc.{k}.*` with
+/// `conf.{k}.*`) are paired in order, as many as can be (the longest common
+/// subsequence), where a pair must hold the same tensors with the same
+/// shapes; other tensors go by name and shape. So a configuration with layers
+/// or maps added in front ([`SsdConfig::Light600`]) or in the middle
+/// ([`SsdConfig::LightFine`]) takes over the rest of the other's stack.
+/// Returns the names copied, sorted.
+pub fn transplant(from: &HashMap<String, Tensor>, to: &mut HashMap<String, Tensor>) -> Vec<String> {
+    let mut source: HashMap<String, String> = HashMap::new();
+    for group in [Part::Layer, Part::Head] {
+        let (to_parts, from_parts) = (parts(to, group), parts(from, group));
+        for (t, f) in aligned(&to_parts, &from_parts) {
+            for (tail, _) in &to_parts[t].1 {
+                source.insert(group.name(to_parts[t].0, tail), group.name(from_parts[f].0, tail));
+            }
+        }
+    }
     let mut copied = Vec::new();
     for (name, tensor) in to.iter_mut() {
-        let source = source_name(name).and_then(|n| from.get(&n));
-        if let Some(source) = source.filter(|s| s.dims() == tensor.dims()) {
-            *tensor = source.clone();
+        let from_name = match split_part(name) {
+            Some(_) => source.get(name),
+            None => Some(name),
+        };
+        if let Some(from_tensor) = from_name
+            .and_then(|n| from.get(n))
+            .filter(|s| s.dims() == tensor.dims())
+        {
+            *tensor = from_tensor.clone();
             copied.push(name.clone());
         }
     }
     copied.sort();
     copied
+}
+
+/// The numbered parts of a network that [`transplant`] pairs.
+#[derive(Clone, Copy, PartialEq)]
+enum Part {
+    /// Backbone layer `i`: `layers.{i}.{tail}`.
+    Layer,
+    /// The heads of map `k`: `loc.{k}.{tail}` and `conf.{k}.{tail}`, with
+    /// `loc.` or `conf.` kept at the front of the tail.
+    Head,
+}
+
+impl Part {
+    /// The tensor name of `tail` in part `index`.
+    fn name(self, index: usize, tail: &str) -> String {
+        match self {
+            Part::Layer => format!("layers.{index}.{tail}"),
+            Part::Head => {
+                let (head, rest) = tail.split_once('.').unwrap_or((tail, ""));
+                format!("{head}.{index}.{rest}")
+            }
+        }
+    }
+}
+
+/// The part, index and tail of a numbered tensor name.
+fn split_part(name: &str) -> Option<(Part, usize, String)> {
+    let (prefix, rest) = name.split_once('.')?;
+    let (index, tail) = rest.split_once('.')?;
+    let index = index.parse().ok()?;
+    match prefix {
+        "layers" => Some((Part::Layer, index, tail.to_string())),
+        "loc" | "conf" => Some((Part::Head, index, format!("{prefix}.{tail}"))),
+        _ => None,
+    }
+}
+
+/// A part's index and its tensors' tails and shapes, sorted by tail.
+type Signature = (usize, Vec<(String, Vec<usize>)>);
+
+/// The parts of kind `part` in `weights`, in index order.
+fn parts(weights: &HashMap<String, Tensor>, part: Part) -> Vec<Signature> {
+    let mut by_index: std::collections::BTreeMap<usize, Vec<(String, Vec<usize>)>> = Default::default();
+    for (name, tensor) in weights {
+        if let Some((_, index, tail)) = split_part(name).filter(|(p, ..)| *p == part) {
+            by_index
+                .entry(index)
+                .or_default()
+                .push((tail, tensor.dims().to_vec()));
+        }
+    }
+    by_index
+        .into_iter()
+        .map(|(index, mut tensors)| {
+            tensors.sort();
+            (index, tensors)
+        })
+        .collect()
+}
+
+/// Positions `(i, j)` pairing `a[i]` with `b[j]` in order, as many pairs of
+/// equal tensor lists as can be (the longest common subsequence, earliest
+/// pairs first).
+fn aligned(a: &[Signature], b: &[Signature]) -> Vec<(usize, usize)> {
+    let same = |i: usize, j: usize| a[i].1 == b[j].1;
+    // longest[i][j]: the most pairs between a[i..] and b[j..].
+    let mut longest = vec![vec![0usize; b.len() + 1]; a.len() + 1];
+    for i in (0..a.len()).rev() {
+        for j in (0..b.len()).rev() {
+            longest[i][j] = if same(i, j) {
+                longest[i + 1][j + 1] + 1
+            } else {
+                longest[i + 1][j].max(longest[i][j + 1])
+            };
+        }
+    }
+    let (mut i, mut j, mut pairs) = (0, 0, Vec::new());
+    while i < a.len() && j < b.len() {
+        if same(i, j) && longest[i][j] == longest[i + 1][j + 1] + 1 {
+            pairs.push((i, j));
+            (i, j) = (i + 1, j + 1);
+        } else if longest[i + 1][j] >= longest[i][j + 1] {
+            i += 1;
+        } else {
+            j += 1;
+        }
+    }
+    pairs
 }
 
 /// Loads the checkpoint at `path` for inference on `device`.
@@ -317,30 +409,61 @@ mod tests {
             .unwrap()
     }
 
-    #[test]
-    fn light_600_takes_over_light_but_its_first_two_layers() {
+    /// Transplants a trained Light network into a fresh `config` one;
+    /// returns the weights and the names left as they were.
+    fn transplanted(config: SsdConfig) -> (HashMap<String, Tensor>, HashMap<String, Tensor>, Vec<String>) {
         let dev = Device::Cpu;
         let light = trained(&dev).weights().unwrap();
-        let fresh = Trainer::new(SsdConfig::Light600, &dev, AdamParams::default(), 2).unwrap();
+        let fresh = Trainer::new(config, &dev, AdamParams::default(), 2).unwrap();
         let mut weights = fresh.weights().unwrap();
-        let copied = transplant(&light, SsdConfig::Light, &mut weights, SsdConfig::Light600);
-        // Layer 0 is new; layer 1 is Light's layer 0 on 16 channels instead
-        // of 3, so only its BatchNorm fits.
-        let kept: Vec<_> = weights.keys().filter(|n| !copied.contains(n)).collect();
-        assert!(
-            kept.iter()
-                .all(|n| n.starts_with("layers.0.") || *n == "layers.1.conv.weight"),
-            "{kept:?}"
-        );
-        assert!(kept.iter().any(|n| *n == "layers.1.conv.weight"));
-        assert_eq!(copied.len(), light.len() - 1);
+        let copied = transplant(&light, &mut weights);
+        let mut kept: Vec<String> = weights.keys().filter(|n| !copied.contains(n)).cloned().collect();
+        kept.sort();
+        (light, weights, kept)
+    }
+
+    fn assert_moved(
+        weights: &HashMap<String, Tensor>,
+        light: &HashMap<String, Tensor>,
+        moved: &[(&str, &str)],
+    ) {
+        for (to, from) in moved {
+            assert_eq!(abs_diff(&weights[*to], &light[*from]), 0.0, "{to}");
+        }
+    }
+
+    #[test]
+    fn light_600_takes_over_light_but_its_second_layer() {
+        // Light600's layer 0 (3 -> 16 at stride 2) has Light's layer 0's
+        // shapes; its layer 1 (16 -> 16) has none of Light's.
+        let (light, weights, kept) = transplanted(SsdConfig::Light600);
+        assert!(kept.iter().all(|n| n.starts_with("layers.1.")), "{kept:?}");
+        assert!(kept.iter().any(|n| n == "layers.1.conv.weight"));
+        assert_eq!(weights.len() - kept.len(), light.len());
         let moved = [
+            ("layers.0.conv.weight", "layers.0.conv.weight"),
             ("layers.3.conv.weight", "layers.2.conv.weight"),
             ("conf.0.weight", "conf.0.weight"),
         ];
-        for (to, from) in moved {
-            assert_eq!(abs_diff(&weights[to], &light[from]), 0.0, "{to}");
-        }
+        assert_moved(&weights, &light, &moved);
+    }
+
+    #[test]
+    fn light_fine_takes_over_light_but_its_new_layer_and_map() {
+        let (light, weights, kept) = transplanted(SsdConfig::LightFine);
+        assert!(
+            kept.iter()
+                .all(|n| n.starts_with("layers.2.") || n.starts_with("loc.0.") || n.starts_with("conf.0.")),
+            "{kept:?}"
+        );
+        assert_eq!(weights.len() - kept.len(), light.len());
+        let moved = [
+            ("layers.1.conv.weight", "layers.1.conv.weight"),
+            ("layers.4.conv.weight", "layers.2.conv.weight"),
+            ("loc.1.weight", "loc.0.weight"),
+            ("conf.6.bias", "conf.5.bias"),
+        ];
+        assert_moved(&weights, &light, &moved);
     }
 
     #[test]

@@ -547,32 +547,18 @@ mod tests {
     }
 
     #[test]
-    fn light_600_has_light_maps_on_twice_the_side() -> Result<()> {
+    fn light_variants_output_one_row_per_prior() -> Result<()> {
         let dev = Device::Cpu;
-        let ssd = Ssd::new(
-            VarBuilder::from_varmap(&VarMap::new(), DType::F32, &dev),
-            SsdConfig::Light600,
-        )?;
-        let x = Tensor::randn(0f32, 1.0, (1, 3, 600, 600), &dev)?;
-        let (loc, conf) = ssd.forward_t(&x, false)?;
-        assert_eq!(loc.dims(), [1, 8732, 4]);
-        assert_eq!(conf.dims(), [1, 8732, NUM_CLASSES]);
+        // Light600: Light's maps on twice the side; LightFine: a 75 x 75 map more.
+        for (config, priors) in [(SsdConfig::Light600, 8732), (SsdConfig::LightFine, 31_232)] {
+            let ssd = Ssd::new(VarBuilder::from_varmap(&VarMap::new(), DType::F32, &dev), config)?;
+            let side = config.input_size();
+            let (loc, conf) = ssd.forward_t(&Tensor::randn(0f32, 1.0, (1, 3, side, side), &dev)?, false)?;
+            assert_eq!(config.priors().count(), priors);
+            assert_eq!(loc.dims(), [1, priors, 4]);
+            assert_eq!(conf.dims(), [1, priors, NUM_CLASSES]);
+        }
         assert_eq!(SsdConfig::Light600.priors(), SsdConfig::Light.priors());
-        Ok(())
-    }
-
-    #[test]
-    fn light_fine_reads_a_75_map_first() -> Result<()> {
-        let dev = Device::Cpu;
-        let ssd = Ssd::new(
-            VarBuilder::from_varmap(&VarMap::new(), DType::F32, &dev),
-            SsdConfig::LightFine,
-        )?;
-        let x = Tensor::randn(0f32, 1.0, (1, 3, 300, 300), &dev)?;
-        let (loc, conf) = ssd.forward_t(&x, false)?;
-        assert_eq!(loc.dims(), [1, 31_232, 4]);
-        assert_eq!(conf.dims(), [1, 31_232, NUM_CLASSES]);
-        assert_eq!(SsdConfig::LightFine.priors().count(), 31_232);
         Ok(())
     }
 

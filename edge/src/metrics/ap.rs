@@ -83,25 +83,23 @@ pub fn voc07_ap(groundtruth: &[Option<BBox>], detections: &[Detection]) -> Avera
     }
 }
 
-/// The detections in descending score order (ties in input order), each with
-/// whether it is a true positive under `voc_eval`'s greedy matching (see the
-/// [module docs](self)).
-pub fn ranked_matches<'a>(
-    groundtruth: &[Option<BBox>],
-    detections: &'a [Detection],
-) -> Vec<(&'a Detection, bool)> {
-    let mut by_score: Vec<&Detection> = detections.iter().collect();
-    by_score.sort_by(|a, b| b.score.total_cmp(&a.score));
+/// The positions in `detections` in descending score order (ties in input
+/// order), each with whether that detection is a true positive under
+/// `voc_eval`'s greedy matching (see the [module docs](self)).
+pub fn ranked_matches(groundtruth: &[Option<BBox>], detections: &[Detection]) -> Vec<(usize, bool)> {
+    let mut by_score: Vec<usize> = (0..detections.len()).collect();
+    by_score.sort_by(|&a, &b| detections[b].score.total_cmp(&detections[a].score));
     let mut taken = vec![false; groundtruth.len()];
     by_score
         .into_iter()
-        .map(|d| {
+        .map(|k| {
+            let d = &detections[k];
             let truth = groundtruth.get(d.index).copied().flatten();
             let hit = truth.is_some_and(|t| voc_overlap(&d.bbox, &t) > IOU_THRESHOLD) && !taken[d.index];
             if hit {
                 taken[d.index] = true;
             }
-            (d, hit)
+            (k, hit)
         })
         .collect()
 }

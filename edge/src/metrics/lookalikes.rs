@@ -48,17 +48,23 @@ pub fn lookalike_confusion(
                 .get(d.index)
                 .is_some_and(|boxes| boxes.iter().any(|b| voc_overlap(&d.bbox, b) > IOU_THRESHOLD))
     };
+    let on: Vec<bool> = detections.iter().map(on_lookalike).collect();
     // Leaving them out changes no other detection's match: they match nothing.
-    let kept: Vec<Detection> = detections.iter().filter(|d| !on_lookalike(d)).copied().collect();
+    let kept: Vec<Detection> = detections
+        .iter()
+        .zip(&on)
+        .filter(|(_, &on)| !on)
+        .map(|(d, _)| *d)
+        .collect();
     let positives = groundtruth.iter().flatten().count();
     let (mut top_true, mut top_lookalikes, mut top_other) = (0, 0, 0);
-    for (d, hit) in ranked_matches(groundtruth, detections)
+    for (k, hit) in ranked_matches(groundtruth, detections)
         .into_iter()
         .take(positives)
     {
         if hit {
             top_true += 1;
-        } else if on_lookalike(d) {
+        } else if on[k] {
             top_lookalikes += 1;
         } else {
             top_other += 1;

@@ -277,7 +277,7 @@ impl Scenario {
                         &cam,
                         &world.sprites[a.sprite(index)],
                         at(pose.position, pose.heading),
-                        self.label_of(k, actors.len()),
+                        self.label_of(k),
                     );
                 }
             }
@@ -327,12 +327,12 @@ impl Scenario {
         }
     }
 
-    /// The mask label of actor `k` of `count` (the others in drawing order,
-    /// then the target): 1 for the target, `j + 2` for the `j`-th look-alike,
-    /// none for the rest.
-    fn label_of(&self, k: usize, count: usize) -> Option<u16> {
+    /// The mask label of actor `k` in drawing order (the others, then the
+    /// target): 1 for the target, `j + 2` for the `j`-th look-alike, none for
+    /// the rest.
+    fn label_of(&self, k: usize) -> Option<u16> {
         let lookalikes = &self.plan.lookalikes;
-        if k + 1 == count {
+        if k == self.plan.others.len() {
             Some(1)
         } else {
             lookalikes.contains(&k).then(|| (k - lookalikes.start) as u16 + 2)

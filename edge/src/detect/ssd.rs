@@ -16,6 +16,8 @@
 //! - `ssd-tiny`: some 40 thousand parameters on a 96 px input, for tests and
 //!   smoke runs of the training loop, never for results.
 
+mod gradients;
+
 use super::ops::{self, ConvGeometry};
 use super::priors::PriorConfig;
 use candle_core::{Module, Result, Tensor};

@@ -18,32 +18,46 @@ const OP: &str = "batch_norm";
 /// running ones) when `train`, then ReLU when `relu`, as a differentiable
 /// candle op. `bn` must be affine (candle_nn's default).
 pub fn batch_norm(x: &Tensor, bn: &BatchNorm, train: bool, relu: bool) -> Result<Tensor> {
-    let Some((gamma, beta)) = bn.weight_and_bias() else {
-        candle_core::bail!("{OP}: only affine BatchNorm layers are fused");
-    };
+    let (gamma, beta) = affine(bn)?;
     let x = x.contiguous()?;
-    let (mean, var) = if train {
-        let [mean, var]: [Vec<f32>; 2] = x
-            .apply_op1_no_bwd(&ChannelStats)?
-            .to_vec2::<f32>()?
-            .try_into()
-            .expect("ChannelStats makes 2 rows");
-        update_running_stats(bn, &mean, &var, x.elem_count() / mean.len())?;
-        (mean, var)
-    } else {
-        (
-            bn.running_mean().to_vec1::<f32>()?,
-            bn.running_var().to_vec1::<f32>()?,
-        )
-    };
-    let eps = bn.eps() as f32;
-    let norm = Normalisation {
-        inv_std: var.iter().map(|v| 1.0 / (v + eps).sqrt()).collect(),
-        mean,
-        batch_stats: train,
-        relu,
-    };
+    let norm = Normalisation::new(&x, bn, train, relu)?;
     x.apply_op3(&gamma.contiguous()?, &beta.contiguous()?, norm)
+}
+
+/// [`batch_norm`] kept off candle's graph, for a backward pass written by
+/// hand: the output, and what [`BatchNormGradients::of`] needs besides the
+/// operands.
+pub fn batch_norm_untracked(
+    x: &Tensor,
+    bn: &BatchNorm,
+    train: bool,
+    relu: bool,
+) -> Result<(Tensor, BatchNormGradients)> {
+    let (gamma, beta) = affine(bn)?;
+    let x = x.contiguous()?;
+    let norm = Normalisation::new(&x, bn, train, relu)?;
+    let y = x.apply_op3_no_bwd(&gamma.detach().contiguous()?, &beta.detach().contiguous()?, &norm)?;
+    Ok((y, BatchNormGradients(norm)))
+}
+
+/// The statistics one [`batch_norm_untracked`] call normalised with.
+pub struct BatchNormGradients(Normalisation);
+
+impl BatchNormGradients {
+    /// The gradients of input `x`, `gamma` and `beta` for the gradient `dy`
+    /// of the output `y`.
+    pub fn of(&self, x: &Tensor, gamma: &Tensor, y: &Tensor, dy: &Tensor) -> Result<[Tensor; 3]> {
+        let (dx, dgamma, dbeta) = self.0.gradients(x, gamma, y, dy, true)?;
+        Ok([dx.expect("the input gradient was asked for"), dgamma, dbeta])
+    }
+}
+
+/// `bn`'s scale and shift.
+fn affine(bn: &BatchNorm) -> Result<(&Tensor, &Tensor)> {
+    match bn.weight_and_bias() {
+        Some(affine) => Ok(affine),
+        None => candle_core::bail!("{OP}: only affine BatchNorm layers are fused"),
+    }
 }
 
 /// candle_nn's update: `running = (1 - m) running + m batch`, with the
@@ -104,6 +118,60 @@ struct Normalisation {
 }
 
 impl Normalisation {
+    /// `bn`'s normalisation of the contiguous `x`: with `x`'s own statistics
+    /// (updating `bn`'s running ones) when `train`, else the running ones.
+    fn new(x: &Tensor, bn: &BatchNorm, train: bool, relu: bool) -> Result<Self> {
+        let (mean, var) = if train {
+            let [mean, var]: [Vec<f32>; 2] = x
+                .apply_op1_no_bwd(&ChannelStats)?
+                .to_vec2::<f32>()?
+                .try_into()
+                .expect("ChannelStats makes 2 rows");
+            update_running_stats(bn, &mean, &var, x.elem_count() / mean.len())?;
+            (mean, var)
+        } else {
+            (
+                bn.running_mean().to_vec1::<f32>()?,
+                bn.running_var().to_vec1::<f32>()?,
+            )
+        };
+        let eps = bn.eps() as f32;
+        Ok(Self {
+            inv_std: var.iter().map(|v| 1.0 / (v + eps).sqrt()).collect(),
+            mean,
+            batch_stats: train,
+            relu,
+        })
+    }
+
+    /// The gradients of the input (when `input`), gamma and beta for the
+    /// gradient `dy` of the output `y` of input `x`.
+    fn gradients(
+        &self,
+        x: &Tensor,
+        gamma: &Tensor,
+        y: &Tensor,
+        dy: &Tensor,
+        input: bool,
+    ) -> Result<(Option<Tensor>, Tensor, Tensor)> {
+        let dy = dy.contiguous()?;
+        let sums = x.apply_op3_no_bwd(y, &dy, &GradSums(self))?;
+        let [sum_dz, sum_dz_xhat]: [Vec<f32>; 2] =
+            sums.to_vec2::<f32>()?.try_into().expect("GradSums makes 2 rows");
+        let dx = input
+            .then(|| {
+                let grad = InputGrad {
+                    norm: self,
+                    gamma: gamma.to_vec1::<f32>()?,
+                    sum_dz: &sum_dz,
+                    sum_dz_xhat: &sum_dz_xhat,
+                };
+                x.apply_op3_no_bwd(y, &dy, &grad)
+            })
+            .transpose()?;
+        Ok((dx, sums.get(1)?, sums.get(0)?))
+    }
+
     /// Checks that `x`'s layout has the statistics' channels.
     fn planes(&self, l: &Layout) -> Result<Planes> {
         let [n, c, h, w] = dims4(OP, "input", l)?;
@@ -171,23 +239,8 @@ impl CustomOp3 for Normalisation {
         y: &Tensor,
         dy: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let dy = dy.contiguous()?;
-        let sums = x.apply_op3_no_bwd(y, &dy, &GradSums(self))?;
-        let [sum_dz, sum_dz_xhat]: [Vec<f32>; 2] =
-            sums.to_vec2::<f32>()?.try_into().expect("GradSums makes 2 rows");
-        let dx = x
-            .track_op()
-            .then(|| {
-                let grad = InputGrad {
-                    norm: self,
-                    gamma: gamma.to_vec1::<f32>()?,
-                    sum_dz: &sum_dz,
-                    sum_dz_xhat: &sum_dz_xhat,
-                };
-                x.apply_op3_no_bwd(y, &dy, &grad)
-            })
-            .transpose()?;
-        Ok((dx, Some(sums.get(1)?), Some(sums.get(0)?)))
+        let (dx, dgamma, dbeta) = self.gradients(x, gamma, y, dy, x.track_op())?;
+        Ok((dx, Some(dgamma), Some(dbeta)))
     }
 }
 

@@ -34,6 +34,20 @@ pub fn conv2d(x: &Tensor, w: &Tensor, geometry: ConvGeometry) -> Result<Tensor> 
     conv_op::apply::<ConvShape>(x, w, geometry)
 }
 
+/// The gradients of [`conv2d`] of `x` by `w` for the output gradient `dy`,
+/// computed directly rather than by candle's backward pass: the input's (when
+/// `input`) and the weights'. `x` and `w` must be contiguous.
+pub fn conv2d_gradients(
+    x: &Tensor,
+    w: &Tensor,
+    dy: &Tensor,
+    geometry: ConvGeometry,
+    input: bool,
+) -> Result<(Option<Tensor>, Tensor)> {
+    let (dx, dw) = conv_op::gradients::<ConvShape>(x, w, dy, geometry, input, true)?;
+    Ok((dx, dw.expect("the weight gradient was asked for")))
+}
+
 /// The sizes of one convolution, and its loops.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct ConvShape {

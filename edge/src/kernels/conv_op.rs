@@ -120,17 +120,29 @@ impl<K: ConvKernel> CustomOp2 for ConvOp<K> {
         _y: &Tensor,
         dy: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let dy = dy.contiguous()?;
-        let grad = |a: &Tensor, b: &Tensor, pass| a.apply_op2_no_bwd(b, &Self::new(self.geometry, pass));
         // The network's input image needs no gradient: skip the first layer's col2im.
-        let dx = x
-            .track_op()
-            .then(|| grad(&dy, w, Pass::InputGrad(x.dims4()?.into())))
-            .transpose()?;
-        let dw = w
-            .track_op()
-            .then(|| grad(x, &dy, Pass::WeightGrad(w.dims4()?.into())))
-            .transpose()?;
-        Ok((dx, dw))
+        gradients::<K>(x, w, dy, self.geometry, x.track_op(), w.track_op())
     }
+}
+
+/// The gradients of `K`'s convolution of `x` by `w` for the output gradient
+/// `dy`: the input's when `input`, the weights' when `weights`. Neither is
+/// recorded for a backward pass of its own.
+pub(super) fn gradients<K: ConvKernel>(
+    x: &Tensor,
+    w: &Tensor,
+    dy: &Tensor,
+    geometry: ConvGeometry,
+    input: bool,
+    weights: bool,
+) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    let dy = dy.contiguous()?;
+    let grad = |a: &Tensor, b: &Tensor, pass| a.apply_op2_no_bwd(b, &ConvOp::<K>::new(geometry, pass));
+    let dx = input
+        .then(|| grad(&dy, w, Pass::InputGrad(x.dims4()?.into())))
+        .transpose()?;
+    let dw = weights
+        .then(|| grad(x, &dy, Pass::WeightGrad(w.dims4()?.into())))
+        .transpose()?;
+    Ok((dx, dw))
 }

@@ -17,6 +17,11 @@
 //! - [`batch_norm`]: BatchNorm (batch or running statistics) fused with
 //!   ReLU;
 //! - [`adam`]: Adam's moment and parameter updates in place.
+//!
+//! The convolution and BatchNorm gradients can also be had directly
+//! ([`conv2d::conv2d_gradients`], [`batch_norm::batch_norm_untracked`]), for
+//! the SSD's hand-written backward pass through its backbone
+//! ([`crate::detect::Ssd::loss_and_gradients`]).
 
 pub mod adam;
 pub mod batch_norm;
@@ -160,7 +165,7 @@ fn threads() -> usize {
 /// Helpers for the kernels' tests: seeded inputs, comparisons and a
 /// finite-difference gradient check.
 #[cfg(test)]
-mod testing {
+pub(crate) mod testing {
     use candle_core::{Device, Result, Tensor, Var};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;

@@ -16,6 +16,7 @@ use crate::detect::loss::multibox_loss;
 use crate::detect::priors::Prior;
 use crate::detect::{Detector, Ssd, SsdConfig};
 use crate::geometry::BBox;
+use crate::kernels;
 use candle_core::{DType, Device, Result, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use image::RgbImage;
@@ -239,9 +240,13 @@ impl Trainer {
                 match_priors(&self.priors, &boxes, MATCH_IOU)
             })
             .collect();
-        let (loc, conf) = self.ssd.forward_t(&x, norm == RoundNorm::Batch)?;
-        let loss = multibox_loss(&loc, &conf, &targets)?;
-        self.adam.backward_step(&loss)?;
+        let ssd = &self.ssd;
+        let (loss, grads) = kernels::on_pool(|| {
+            ssd.loss_and_gradients(&x, norm == RoundNorm::Batch, |loc, conf| {
+                multibox_loss(loc, conf, &targets)
+            })
+        })?;
+        self.adam.step(&grads)?;
         loss.to_scalar::<f32>()
     }
 
@@ -414,6 +419,31 @@ mod tests {
                 "{norm:?}: running statistics"
             );
             assert!(moved(".weight")?, "{norm:?}: the weights train");
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn rounds_follow_the_reference_ops() -> Result<()> {
+        let frame = RgbImage::from_fn(96, 96, |x, y| image::Rgb([(x * 2) as u8, (y * 2) as u8, 90]));
+        let target = BBox::new(20.0, 20.0, 30.0, 30.0);
+        let new = || Trainer::new(SsdConfig::Tiny, &Device::Cpu, AdamParams::default(), 1);
+        // Initial weights are drawn unseeded: both trainers start from these.
+        let start = new()?.weights()?;
+        for norm in [RoundNorm::Frozen, RoundNorm::Batch] {
+            // Each round draws its own augmentation, so losses go up and down.
+            let train = || -> Result<Vec<f32>> {
+                let mut trainer = new()?.with_round_norm(norm);
+                trainer.set_weights(&start)?;
+                (0..6).map(|_| trainer.round(&frame, target)).collect()
+            };
+            let (ours, reference) = (train()?, crate::kernels::with_reference_ops(train)?);
+            for (a, b) in ours.iter().zip(&reference) {
+                assert!(
+                    (a - b).abs() <= 1e-3 * b.abs(),
+                    "{norm:?}: {ours:?} vs {reference:?}"
+                );
+            }
         }
         Ok(())
     }

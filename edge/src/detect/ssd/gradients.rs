@@ -71,11 +71,13 @@ impl Ssd {
         Ok((loss, grads))
     }
 
-    /// Whether every backbone step is a convolution with BatchNorm (and no
-    /// bias) or an unscaled source: what [`Ssd::record_backbone`] handles.
+    /// Whether every backbone step is a convolution with affine BatchNorm
+    /// (and no bias) or an unscaled source: what [`Ssd::record_backbone`] handles.
     fn backbone_is_a_plain_chain(&self) -> bool {
         self.blocks.iter().all(|block| match block {
-            Block::Conv { conv, bn } => bn.is_some() && conv.bias.is_none(),
+            Block::Conv { conv, bn } => {
+                bn.as_ref().is_some_and(|bn| bn.weight_and_bias().is_some()) && conv.bias.is_none()
+            }
             Block::Source { scale } => scale.is_none(),
             Block::Pool { .. } => false,
         })
@@ -126,7 +128,9 @@ fn backbone_backward(steps: &[Step], grads: &mut GradStore) -> Result<()> {
             }
             Step::Layer(r) => {
                 let Some(dy) = flowing.take() else { continue };
-                let (gamma, beta) = r.bn.weight_and_bias().expect("checked by batch_norm_untracked");
+                let (gamma, beta) =
+                    r.bn.weight_and_bias()
+                        .expect("checked by backbone_is_a_plain_chain");
                 let [dz, dgamma, dbeta] = r.statistics.of(&r.normalised_from, gamma, &r.output, &dy)?;
                 grads.insert(gamma, dgamma);
                 grads.insert(beta, dbeta);

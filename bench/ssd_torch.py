@@ -21,9 +21,10 @@ unless `--no-build`): forward, and forward + backward of the output's sum, in
 PyTorch next to the CPU kernels and candle's own ops, as one Markdown table
 (or JSON with `--json`).
 
-Medians over `--iters` runs after two warm-ups. On first use it creates
-bench/.venv and installs torch there by package name, then re-runs itself
-inside it.
+Medians over `--iters` runs after two warm-ups, and as `train_step_min_ms`
+and `infer_min_ms` the fastest runs (the least disturbed on a shared host).
+On first use it creates bench/.venv and installs torch there by package
+name, then re-runs itself inside it.
 """
 
 import argparse
@@ -122,7 +123,8 @@ def multibox_loss(torch, loc, conf, loc_t, labels):
     return (loss_l + loss_c) / num_pos.clamp(min=1)
 
 
-def median_ms(iters, fn):
+def timings_ms(iters, fn):
+    """The median and the fastest of `iters` timings of `fn` in ms, after two warm-ups."""
     for _ in range(2):
         fn()
     times = []
@@ -130,7 +132,12 @@ def median_ms(iters, fn):
         start = time.perf_counter()
         fn()
         times.append((time.perf_counter() - start) * 1e3)
-    return sorted(times)[len(times) // 2]
+    times.sort()
+    return times[len(times) // 2], times[0]
+
+
+def median_ms(iters, fn):
+    return timings_ms(iters, fn)[0]
 
 
 def op_cases(torch, model):
@@ -240,7 +247,7 @@ def main():
             _, conf = model(frame)
             conf.softmax(-1)
 
-    infer_ms = median_ms(args.iters, infer)
+    infer_ms, infer_min_ms = timings_ms(args.iters, infer)
 
     batch = torch.randn(4, 3, 300, 300)
     labels = torch.zeros(4, 8732, dtype=torch.long)
@@ -255,10 +262,11 @@ def main():
         multibox_loss(torch, loc, conf, loc_t, labels).backward()
         adam.step()
 
-    train_step_ms = median_ms(args.iters, step)
+    train_step_ms, train_step_min_ms = timings_ms(args.iters, step)
     result = {
         "model": "ssd-light", "framework": f"torch {torch.__version__}", "threads": args.threads,
-        "params": params, "gmacs_per_image": gmacs, "infer_ms": infer_ms, "train_step_ms": train_step_ms,
+        "params": params, "gmacs_per_image": gmacs, "infer_ms": infer_ms, "infer_min_ms": infer_min_ms,
+        "train_step_ms": train_step_ms, "train_step_min_ms": train_step_min_ms,
     }
     print(json.dumps(result) if args.json else json.dumps(result, indent=2))
 

@@ -65,8 +65,13 @@ fn texture(side: u32, rng: &mut impl Rng) -> RgbImage {
     })
 }
 
-/// Median of `iters` timings of `f` in milliseconds, after two warm-up calls.
-pub(super) fn median_ms(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
+/// The median and the fastest of `iters` (at least one) timings of `f` in
+/// milliseconds, after two warm-up calls. On a shared machine the fastest
+/// is the least disturbed run.
+pub(super) fn timings_ms(
+    iters: usize,
+    mut f: impl FnMut() -> anyhow::Result<()>,
+) -> anyhow::Result<(f64, f64)> {
     for _ in 0..2 {
         f()?;
     }
@@ -77,7 +82,12 @@ pub(super) fn median_ms(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>)
         ms.push(start.elapsed().as_secs_f64() * 1e3);
     }
     ms.sort_by(f64::total_cmp);
-    Ok(ms[ms.len() / 2])
+    Ok((ms[ms.len() / 2], ms[0]))
+}
+
+/// The median of [`timings_ms`].
+pub(super) fn median_ms(iters: usize, f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
+    Ok(timings_ms(iters, f)?.0)
 }
 
 /// Times an online round (batch of 4 at the input size, BatchNorm in
@@ -86,7 +96,9 @@ pub(super) fn median_ms(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>)
 /// builds and augments the batch, `batch_720_ms` the same from a 720 x 720
 /// frame), inference on one frame, taking a weight snapshot to publish, a
 /// click on a 720 x 720 frame through the shipped segmenter (null without
-/// it), and a tracker update on a 720 x 720 frame.
+/// it), and a tracker update on a 720 x 720 frame. Medians, with the fastest
+/// training step and inference also as `train_step_min_ms` and
+/// `infer_min_ms`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.ops {
         return super::bench_ops::run(args.iters, args.json);
@@ -133,8 +145,8 @@ fn measure(args: Args) -> anyhow::Result<()> {
         online_batch(&big, big_target, side, None, &mut rng);
         Ok(())
     })?;
-    let train_step_ms = (!args.infer_only)
-        .then(|| median_ms(args.iters, || Ok(trainer.round(&frame, target).map(drop)?)))
+    let train_step = (!args.infer_only)
+        .then(|| timings_ms(args.iters, || Ok(trainer.round(&frame, target).map(drop)?)))
         .transpose()?;
     // The product's round: BatchNorm's statistics fixed (`RoundNorm::Frozen`).
     let round_frozen_ms = (!args.infer_only)
@@ -145,7 +157,7 @@ fn measure(args: Args) -> anyhow::Result<()> {
         })
         .transpose()?;
     let detector = trainer.snapshot()?;
-    let infer_ms = median_ms(args.iters, || Ok(detector.detect(&frame).map(drop)?))?;
+    let (infer_ms, infer_min_ms) = timings_ms(args.iters, || Ok(detector.detect(&frame).map(drop)?))?;
     let snapshot_ms = (!args.infer_only)
         .then(|| median_ms(args.iters, || Ok(trainer.snapshot().map(drop)?)))
         .transpose()?;
@@ -182,9 +194,11 @@ fn measure(args: Args) -> anyhow::Result<()> {
     let summary = json!({
         "model": config.name(),
         "device": args.device,
-        "train_step_ms": train_step_ms,
+        "train_step_ms": train_step.map(|(median, _)| median),
+        "train_step_min_ms": train_step.map(|(_, min)| min),
         "round_frozen_ms": round_frozen_ms,
         "infer_ms": infer_ms,
+        "infer_min_ms": infer_min_ms,
         "segment_ms": segment_ms,
         "track_ms": track_ms,
         "snapshot_ms": snapshot_ms,

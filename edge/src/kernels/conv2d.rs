@@ -141,8 +141,7 @@ impl ConvShape {
     /// output pixels in `rows` whose input pixels for `unfolded_row` lie
     /// inside the image: column `column + i` of the band (row-major over its
     /// pixels) reads input element `input + i * stride` of the image.
-    /// Pixels not visited read zero padding. Runs come in increasing order
-    /// of `(unfolded_row, column)`.
+    /// Pixels not visited read zero padding.
     pub(super) fn for_each_run(&self, rows: Range<usize>, mut visit: impl FnMut(usize, usize, usize, usize)) {
         let ConvGeometry {
             kernel,
@@ -223,15 +222,10 @@ impl ConvShape {
             );
         }
         let cols = sized(scratch, self.unfolded_rows() * pixels);
+        cols.fill(0.0);
         let stride = self.geometry.stride;
-        // Runs come in order of their place in `cols`: zero only what lies
-        // between them (the padding), not the whole matrix before the copies.
-        let mut filled = 0;
         self.for_each_run(rows, |row, column, input, len| {
-            let at = row * pixels + column;
-            cols[filled..at].fill(0.0);
-            filled = at + len;
-            let dst = &mut cols[at..filled];
+            let dst = &mut cols[row * pixels + column..][..len];
             if stride == 1 {
                 dst.copy_from_slice(&x[input..][..len]);
             } else {
@@ -240,7 +234,6 @@ impl ConvShape {
                     .for_each(|(d, s)| *d = *s);
             }
         });
-        cols[filled..].fill(0.0);
         MatRef::new(cols, self.unfolded_rows(), pixels)
     }
 }

@@ -7,6 +7,7 @@
 use super::{check_output_grad, dims4, f32_slice, KernelError};
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
+use std::ops::Range;
 
 const OP: &str = "max_pool2d";
 
@@ -52,11 +53,7 @@ impl CustomOp1 for MaxPool2d {
         let mut y = vec![0.0; shape.output_dims().iter().product()];
         y.par_chunks_mut(shape.out_plane())
             .zip(x.par_chunks(shape.in_plane()))
-            .for_each(|(y, x)| {
-                for (out, y) in y.iter_mut().enumerate() {
-                    *y = shape.argmax(x, out).map_or(f32::NEG_INFINITY, |i| x[i]);
-                }
-            });
+            .for_each_init(Vec::new, |column_max, (y, x)| shape.pool_plane(x, y, column_max));
         Ok((CpuStorage::F32(y), Shape::from_dims(&shape.output_dims())))
     }
 
@@ -144,22 +141,48 @@ impl PoolShape {
         self.out_height * self.out_width
     }
 
-    /// Index in the input plane `x` of the first maximum of output `out`'s
-    /// window (`None` if the window lies wholly in the padding).
-    fn argmax(&self, x: &[f32], out: usize) -> Option<usize> {
+    /// The input rows (or columns) of window `out` along a side of `side`
+    /// cells, clipped to the input (empty if it lies wholly in the padding).
+    fn window(&self, out: usize, side: usize) -> Range<usize> {
         let PoolGeometry {
             kernel,
             stride,
             padding,
             ..
         } = self.geometry;
+        let start = out * stride;
+        start.saturating_sub(padding)..(start + kernel).saturating_sub(padding).min(side)
+    }
+
+    /// The maxima of one input plane `x` into output plane `y`: for each
+    /// output row, the elementwise maximum of its window's input rows into
+    /// `column_max` (a pass that vectorises), then each window's maximum
+    /// along that row: the value of [`PoolShape::argmax`]'s element for
+    /// inputs without NaN, `-inf` for windows wholly in the padding.
+    fn pool_plane(&self, x: &[f32], y: &mut [f32], column_max: &mut Vec<f32>) {
         let (h, w) = (self.dims[2], self.dims[3]);
-        let clip = |start: usize, side: usize| {
-            start.saturating_sub(padding)..(start + kernel).saturating_sub(padding).min(side)
-        };
+        column_max.resize(w, 0.0);
+        for (out_row, y) in y.chunks_exact_mut(self.out_width).enumerate() {
+            column_max.fill(f32::NEG_INFINITY);
+            let rows = self.window(out_row, h);
+            for row in x[rows.start * w..rows.end * w].chunks_exact(w) {
+                column_max.iter_mut().zip(row).for_each(|(m, v)| *m = m.max(*v));
+            }
+            for (out_col, y) in y.iter_mut().enumerate() {
+                *y = column_max[self.window(out_col, w)]
+                    .iter()
+                    .fold(f32::NEG_INFINITY, |m, v| m.max(*v));
+            }
+        }
+    }
+
+    /// Index in the input plane `x` of the first maximum of output `out`'s
+    /// window (`None` if the window lies wholly in the padding).
+    fn argmax(&self, x: &[f32], out: usize) -> Option<usize> {
+        let (h, w) = (self.dims[2], self.dims[3]);
         let (rows, cols) = (
-            clip(out / self.out_width * stride, h),
-            clip(out % self.out_width * stride, w),
+            self.window(out / self.out_width, h),
+            self.window(out % self.out_width, w),
         );
         let mut best: Option<usize> = None;
         for r in rows {

@@ -195,9 +195,19 @@ pub fn photometric(mut sample: Sample, rng: &mut impl Rng) -> Sample {
             y - 0.272 * i - 0.647 * q,
             y - 1.106 * i + 1.703 * q,
         ];
-        p.0 = rgb.map(|c| c.round().clamp(0.0, 255.0) as u8);
+        p.0 = rgb.map(rounded_byte);
     }
     sample
+}
+
+/// `c.round().clamp(0.0, 255.0) as u8`, exactly, without a call to libm's
+/// `roundf` per channel (`f32::round` compiles to one on x86-64's baseline,
+/// and it was a third of [`photometric`]'s time). After the clamp the
+/// truncation is the floor and the fraction is exact.
+fn rounded_byte(c: f32) -> u8 {
+    let c = c.clamp(0.0, 255.0);
+    let floor = c as u8;
+    floor + u8::from(c - f32::from(floor) >= 0.5)
 }
 
 #[cfg(test)]
@@ -219,6 +229,19 @@ mod tests {
         Sample {
             image,
             boxes: vec![b],
+        }
+    }
+
+    #[test]
+    fn rounded_byte_is_round_then_clamp() {
+        let halves = (-2..258).map(|k| k as f32 + 0.5);
+        let edges = halves.flat_map(|h| [h.next_down(), h, h.next_up()]);
+        let sweep = (-300..26_100).map(|i| i as f32 * 0.01);
+        for c in edges
+            .chain(sweep)
+            .chain([f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -0.0])
+        {
+            assert_eq!(rounded_byte(c), c.round().clamp(0.0, 255.0) as u8, "{c}");
         }
     }
 

@@ -23,9 +23,12 @@ use std::ops::Range;
 
 mod taps;
 
-/// Bytes of unfolded input a band aims at: about half of a core's L2 cache,
-/// leaving room for the weights' packed panels.
-const BAND_BYTES: usize = 512 * 1024;
+/// Bytes of unfolded input a band aims at. gemm blocks its operands for the
+/// caches itself but packs the weights again on every call, so fewer, wider
+/// bands pay: on a 2-core AMD EPYC (512 KiB L2 a core, 32 MiB L3) VGG16-SSD300's
+/// forward took 430-460 ms with 2-4 MiB bands against 495-505 with 512 KiB,
+/// and the light SSD's step and inference were level (`bench`, interleaved).
+const BAND_BYTES: usize = 2 * 1024 * 1024;
 
 /// Dense convolution `x (N, C, H, W)` by `w (O, C, k, k)` -> `(N, O, H', W')`,
 /// without bias, as a differentiable candle op (both gradients; any layout
@@ -481,7 +484,8 @@ mod tests {
 
     #[test]
     fn bands_split_large_images_without_changing_the_result() -> Result<()> {
-        // 40 channels of 3x3 taps over 64 columns: a few output rows per band.
+        // 40 channels of 3x3 taps over 64 columns: 92 KiB of unfolded input
+        // per output row, so the 30 rows take two bands.
         let g = geometry(3, 1, 1, 1);
         let shape = ConvShape::new([1, 40, 30, 64], [2, 40, 3, 3], g)?;
         assert!(shape.band_rows(1) < 30);

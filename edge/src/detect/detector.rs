@@ -92,7 +92,7 @@ impl Detector {
     /// per-call cost of every layer.
     pub fn detect_batch(&self, images: &[&RgbImage]) -> Result<Vec<Vec<ScoredBox>>> {
         let x = input_tensor(images, self.config().input_size(), &self.device)?;
-        let (loc, conf) = crate::kernels::on_pool(|| self.ssd.forward_t(&x, false))?;
+        let (loc, conf) = crate::kernels::on_pool(|| self.ssd.infer(&x))?;
         let priors = self.priors.len();
         let scores: Vec<f32> = candle_nn::ops::softmax_last_dim(&conf)?
             .narrow(D::Minus1, 1, 1)?

@@ -4,7 +4,7 @@
 //! (CUDA) and inside [`kernels::with_reference_ops`] candle's own ops. Every
 //! function stays differentiable and works on any device.
 
-use crate::kernels::{self, max_pool::PoolGeometry};
+use crate::kernels::{self, channel_affine::ChannelAffine, max_pool::PoolGeometry};
 use candle_core::{ModuleT, Result, Tensor};
 use candle_nn::BatchNorm;
 
@@ -37,6 +37,41 @@ pub fn conv2d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, g: ConvGeometr
         x.conv2d(weight, g.padding, g.stride, g.dilation, 1)?
     };
     add_bias(y, bias)
+}
+
+/// At inference: [`conv2d`], then `bn` on its running statistics (or the
+/// `bias`), then ReLU when `relu`. On the CPU kernels this is one op that
+/// applies the per-channel map to each band of the output as it writes it
+/// ([`kernels::conv2d::conv2d_inference`]): the same values as the separate
+/// ops, to the bit, without their passes over the whole map, but off
+/// candle's graph. Elsewhere, and for a bias and a BatchNorm together, the
+/// separate ops.
+pub fn conv2d_inference(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: Option<&Tensor>,
+    bn: Option<&BatchNorm>,
+    relu: bool,
+    g: ConvGeometry,
+) -> Result<Tensor> {
+    if kernels::serve(x.device()) {
+        let epilogue = match (bias, bn) {
+            (_, None) => Some(ChannelAffine::bias(bias, weight.dim(0)?, relu)?),
+            (None, Some(bn)) if bn.weight_and_bias().is_some() => {
+                Some(kernels::batch_norm::folded(bn, relu)?)
+            }
+            _ => None,
+        };
+        if let Some(epilogue) = epilogue {
+            return kernels::conv2d::conv2d_inference(x, weight, g, &epilogue);
+        }
+    }
+    let y = conv2d(x, weight, bias, g)?;
+    match bn {
+        Some(bn) => batch_norm(&y, bn, false, relu),
+        None if relu => y.relu(),
+        None => Ok(y),
+    }
 }
 
 /// Depthwise 2-d convolution (one filter per channel): `x` (N, C, H, W),
@@ -161,7 +196,53 @@ fn pad_neg_inf(x: &Tensor, top: usize, bottom: usize, left: usize, right: usize)
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernels::testing::{bits, uniform};
     use candle_core::{Device, Var};
+
+    #[test]
+    fn fused_inference_convolution_gives_the_separate_ops_values_to_the_bit() -> Result<()> {
+        let g = |kernel, stride, padding| ConvGeometry {
+            kernel,
+            stride,
+            padding,
+            dilation: 1,
+        };
+        // im2col in bands (stride 1 and 2), taps (fewer outputs), pointwise.
+        let cases = [
+            ([1, 40, 30, 64], 48, g(3, 1, 1)),
+            ([2, 6, 9, 7], 5, g(3, 2, 1)),
+            ([2, 8, 7, 9], 4, g(3, 1, 1)),
+            ([3, 6, 5, 5], 7, g(1, 1, 0)),
+        ];
+        for (i, (dims, out, g)) in cases.into_iter().enumerate() {
+            let seed = 10 * i as u64;
+            let x = uniform(&dims, seed)?;
+            let w = uniform(&[out, dims[1], g.kernel, g.kernel], seed + 1)?;
+            let bias = uniform(&[out], seed + 2)?;
+            let bn = BatchNorm::new(
+                out,
+                uniform(&[out], seed + 3)?,
+                (uniform(&[out], seed + 4)? + 1.5)?,
+                uniform(&[out], seed + 5)?,
+                uniform(&[out], seed + 6)?,
+                1e-5,
+            )?;
+            let separate = conv2d(&x, &w, None, g)?;
+            let runs = [
+                (Some(&bias), None, true, conv2d(&x, &w, Some(&bias), g)?.relu()?),
+                (Some(&bias), None, false, conv2d(&x, &w, Some(&bias), g)?),
+                (None, Some(&bn), true, batch_norm(&separate, &bn, false, true)?),
+                (None, Some(&bn), false, batch_norm(&separate, &bn, false, false)?),
+            ];
+            for (bias, bn, relu, want) in runs {
+                let got = conv2d_inference(&x, &w, bias, bn, relu, g)?;
+                assert_eq!(got.dims(), want.dims());
+                let what = format!("case {i}, bias {}, relu {relu}", bias.is_some());
+                assert!(bits(&got)? == bits(&want)?, "{what}");
+            }
+        }
+        Ok(())
+    }
 
     #[test]
     fn stride_one_pool_matches_a_direct_loop_and_has_a_gradient() -> Result<()> {

@@ -284,6 +284,34 @@ impl Module for Conv {
     }
 }
 
+impl Conv {
+    /// The convolution, then `bn` (or the bias) and ReLU, in `pass`.
+    fn with_activation(&self, x: &Tensor, bn: Option<&BatchNorm>, pass: Pass) -> Result<Tensor> {
+        let train = match pass {
+            Pass::Inference => {
+                return ops::conv2d_inference(x, &self.weight, self.bias.as_ref(), bn, true, self.geometry)
+            }
+            Pass::Graph { train } => train,
+        };
+        let y = self.forward(x)?;
+        match bn {
+            Some(bn) => ops::batch_norm(&y, bn, train, true),
+            None => y.relu(),
+        }
+    }
+}
+
+/// How a forward pass runs.
+#[derive(Clone, Copy, Debug)]
+enum Pass {
+    /// On candle's graph, differentiable; `train` selects BatchNorm's batch
+    /// statistics.
+    Graph { train: bool },
+    /// At inference, each convolution fused with what follows it
+    /// ([`ops::conv2d_inference`]); not differentiable.
+    Inference,
+}
+
 /// A built backbone step.
 #[derive(Clone, Debug)]
 enum Block {
@@ -316,14 +344,18 @@ impl Head {
     /// Both heads run as one convolution with their filters stacked: their
     /// input is unfolded once, and the product is wider (A (4 + classes)
     /// output channels rather than 4 A and A classes).
-    fn forward(&self, x: &Tensor) -> Result<(Tensor, Tensor)> {
+    fn forward(&self, x: &Tensor, pass: Pass) -> Result<(Tensor, Tensor)> {
         let n = x.dim(0)?;
         let weight = Tensor::cat(&[&self.loc.weight, &self.conf.weight], 0)?;
         let bias = match (&self.loc.bias, &self.conf.bias) {
             (Some(loc), Some(conf)) => Some(Tensor::cat(&[loc, conf], 0)?),
             _ => None,
         };
-        let y = ops::conv2d(x, &weight, bias.as_ref(), self.loc.geometry)?; // (N, A (4 + classes), H, W)
+        let g = self.loc.geometry;
+        let y = match pass {
+            Pass::Graph { .. } => ops::conv2d(x, &weight, bias.as_ref(), g)?,
+            Pass::Inference => ops::conv2d_inference(x, &weight, bias.as_ref(), None, false, g)?,
+        }; // (N, A (4 + classes), H, W)
         let loc_channels = self.loc.weight.dim(0)?;
         let conf_channels = self.conf.weight.dim(0)?;
         let flat = |start: usize, len: usize, last: usize| {
@@ -423,18 +455,23 @@ impl Ssd {
     /// the P priors. `train` selects BatchNorm's batch statistics (and
     /// updates its running ones).
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<(Tensor, Tensor)> {
+        self.run(x, Pass::Graph { train })
+    }
+
+    /// [`Ssd::forward_t`] at inference (BatchNorm on its running
+    /// statistics), the same values with each convolution fused with its
+    /// BatchNorm or bias and ReLU on the CPU kernels. Not differentiable.
+    pub fn infer(&self, x: &Tensor) -> Result<(Tensor, Tensor)> {
+        self.run(x, Pass::Inference)
+    }
+
+    fn run(&self, x: &Tensor, pass: Pass) -> Result<(Tensor, Tensor)> {
         let (mut locs, mut confs) = (Vec::new(), Vec::new());
         let mut x = x.clone();
         let mut heads = self.heads.iter();
         for block in &self.blocks {
             match block {
-                Block::Conv { conv, bn } => {
-                    x = conv.forward(&x)?;
-                    x = match bn {
-                        Some(bn) => ops::batch_norm(&x, bn, train, true)?,
-                        None => x.relu()?,
-                    };
-                }
+                Block::Conv { conv, bn } => x = conv.with_activation(&x, bn.as_ref(), pass)?,
                 Block::Pool {
                     kernel,
                     stride,
@@ -446,8 +483,8 @@ impl Ssd {
                 Block::Source { scale } => {
                     let head = heads.next().expect("one head per source, checked in new");
                     let (loc, conf) = match scale {
-                        Some(s) => head.forward(&l2_normalise(&x, s)?)?,
-                        None => head.forward(&x)?,
+                        Some(s) => head.forward(&l2_normalise(&x, s)?, pass)?,
+                        None => head.forward(&x, pass)?,
                     };
                     locs.push(loc);
                     confs.push(conf);
@@ -561,6 +598,29 @@ mod tests {
             assert_eq!(conf.dims(), [1, priors, NUM_CLASSES]);
         }
         assert_eq!(SsdConfig::Light600.priors(), SsdConfig::Light.priors());
+        Ok(())
+    }
+
+    #[test]
+    fn inference_gives_the_graph_pass_values_to_the_bit() -> Result<()> {
+        use crate::kernels::testing::bits;
+        let dev = Device::Cpu;
+        for config in [SsdConfig::Tiny, SsdConfig::Light] {
+            let varmap = VarMap::new();
+            let ssd = Ssd::new(VarBuilder::from_varmap(&varmap, DType::F32, &dev), config)?;
+            // Biases and BatchNorm parameters off their zero and one starts.
+            for var in varmap.all_vars() {
+                var.set(&(var.as_tensor() + Tensor::randn(0f32, 0.1, var.shape(), &dev)?)?)?;
+            }
+            let side = config.input_size();
+            let x = Tensor::randn(0f32, 1.0, (2, 3, side, side), &dev)?;
+            ssd.forward_t(&x, true)?; // running statistics off theirs
+            let (loc, conf) = ssd.forward_t(&x, false)?;
+            let (fused_loc, fused_conf) = ssd.infer(&x)?;
+            for (a, b) in [(loc, fused_loc), (conf, fused_conf)] {
+                assert!(bits(&a)? == bits(&b)?, "{config}");
+            }
+        }
         Ok(())
     }
 

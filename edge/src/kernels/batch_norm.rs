@@ -7,7 +7,7 @@
 //! (statistics, then normalise + affine + ReLU) and the backward pass two
 //! (per-channel sums, then the input gradient).
 
-use super::{dims4, f32_slice, KernelError};
+use super::{channel_affine::ChannelAffine, dims4, f32_slice, KernelError};
 use candle_core::{CpuStorage, CustomOp1, CustomOp3, Layout, Result, Shape, Tensor, Var};
 use candle_nn::BatchNorm;
 use rayon::prelude::*;
@@ -38,6 +38,15 @@ pub fn batch_norm_untracked(
     let norm = Normalisation::new(&x, bn, train, relu)?;
     let y = x.apply_op3_no_bwd(&gamma.detach().contiguous()?, &beta.detach().contiguous()?, &norm)?;
     Ok((y, BatchNormGradients(norm)))
+}
+
+/// `bn` on its running statistics, then ReLU when `relu`, as a per-channel
+/// map: what [`batch_norm`] computes at inference, to the bit, for a
+/// convolution to apply as it writes its output. `bn` must be affine.
+pub fn folded(bn: &BatchNorm, relu: bool) -> Result<ChannelAffine> {
+    let (gamma, beta) = affine(bn)?;
+    let norm = Normalisation::running(bn, relu)?;
+    Ok(norm.affine(&gamma.to_vec1::<f32>()?, &beta.to_vec1::<f32>()?))
 }
 
 /// The statistics one [`batch_norm_untracked`] call normalised with.
@@ -121,27 +130,47 @@ impl Normalisation {
     /// `bn`'s normalisation of the contiguous `x`: with `x`'s own statistics
     /// (updating `bn`'s running ones) when `train`, else the running ones.
     fn new(x: &Tensor, bn: &BatchNorm, train: bool, relu: bool) -> Result<Self> {
-        let (mean, var) = if train {
-            let [mean, var]: [Vec<f32>; 2] = x
-                .apply_op1_no_bwd(&ChannelStats)?
-                .to_vec2::<f32>()?
-                .try_into()
-                .expect("ChannelStats makes 2 rows");
-            update_running_stats(bn, &mean, &var, x.elem_count() / mean.len())?;
-            (mean, var)
-        } else {
-            (
-                bn.running_mean().to_vec1::<f32>()?,
-                bn.running_var().to_vec1::<f32>()?,
-            )
-        };
+        if !train {
+            return Self::running(bn, relu);
+        }
+        let [mean, var]: [Vec<f32>; 2] = x
+            .apply_op1_no_bwd(&ChannelStats)?
+            .to_vec2::<f32>()?
+            .try_into()
+            .expect("ChannelStats makes 2 rows");
+        update_running_stats(bn, &mean, &var, x.elem_count() / mean.len())?;
+        Ok(Self::with_stats(bn, mean, &var, true, relu))
+    }
+
+    /// `bn`'s normalisation by its running statistics.
+    fn running(bn: &BatchNorm, relu: bool) -> Result<Self> {
+        let (mean, var) = (
+            bn.running_mean().to_vec1::<f32>()?,
+            bn.running_var().to_vec1::<f32>()?,
+        );
+        Ok(Self::with_stats(bn, mean, &var, false, relu))
+    }
+
+    fn with_stats(bn: &BatchNorm, mean: Vec<f32>, var: &[f32], batch_stats: bool, relu: bool) -> Self {
         let eps = bn.eps() as f32;
-        Ok(Self {
+        Self {
             inv_std: var.iter().map(|v| 1.0 / (v + eps).sqrt()).collect(),
             mean,
-            batch_stats: train,
+            batch_stats,
             relu,
-        })
+        }
+    }
+
+    /// The normalisation as a per-channel map, for these gamma and beta.
+    fn affine(&self, gamma: &[f32], beta: &[f32]) -> ChannelAffine {
+        let scale: Vec<f32> = gamma.iter().zip(&self.inv_std).map(|(g, s)| g * s).collect();
+        let shift = beta
+            .iter()
+            .zip(&self.mean)
+            .zip(&scale)
+            .map(|((b, m), s)| b - m * s)
+            .collect();
+        ChannelAffine::new(scale, shift, self.relu)
     }
 
     /// The gradients of the input (when `input`), gamma and beta for the
@@ -215,19 +244,12 @@ impl CustomOp3 for Normalisation {
         let x = f32_slice(OP, "input", s1, l1)?;
         let gamma = channel_slice(OP, "gamma", s2, l2, planes.c)?;
         let beta = channel_slice(OP, "beta", s3, l3, planes.c)?;
-        let floor = if self.relu { 0.0 } else { f32::NEG_INFINITY };
+        let map = self.affine(gamma, beta);
         let mut y = vec![0.0; x.len()];
         y.par_chunks_mut(planes.hw)
             .zip(x.par_chunks(planes.hw))
             .enumerate()
-            .for_each(|(i, (y, x))| {
-                let ch = i % planes.c;
-                let scale = gamma[ch] * self.inv_std[ch];
-                let shift = beta[ch] - self.mean[ch] * scale;
-                y.iter_mut()
-                    .zip(x)
-                    .for_each(|(y, x)| *y = (x * scale + shift).max(floor));
-            });
+            .for_each(|(i, (y, x))| map.map(i % planes.c, x, y));
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 

@@ -15,7 +15,7 @@
 
 use super::conv_op::{self, ConvKernel};
 use super::matmul::{matmul, matmul_unchecked, parallelism_for, MatRef};
-use super::{threads, KernelError};
+use super::{channel_affine::ChannelAffine, threads, KernelError};
 use crate::detect::ops::ConvGeometry;
 use candle_core::{Result, Tensor};
 use rayon::prelude::*;
@@ -35,6 +35,18 @@ const BAND_BYTES: usize = 2 * 1024 * 1024;
 /// in, contiguous copies are made if needed).
 pub fn conv2d(x: &Tensor, w: &Tensor, geometry: ConvGeometry) -> Result<Tensor> {
     conv_op::apply::<ConvShape>(x, w, geometry)
+}
+
+/// [`conv2d`] followed by `epilogue` (a bias or a folded BatchNorm, and a
+/// ReLU), applied to each band of the output as it is written, while it is
+/// in cache. For inference: the output is off candle's graph.
+pub fn conv2d_inference(
+    x: &Tensor,
+    w: &Tensor,
+    geometry: ConvGeometry,
+    epilogue: &ChannelAffine,
+) -> Result<Tensor> {
+    conv_op::apply_inference::<ConvShape>(x, w, geometry, epilogue)
 }
 
 /// The gradients of [`conv2d`] of `x` by `w` for the output gradient `dy`,
@@ -287,9 +299,9 @@ impl ConvKernel for ConvShape {
 
     /// `y = conv(x, w)`; tasks are (image, band) pairs. This and both
     /// gradients run by taps instead where [`ConvShape::by_taps`] says so.
-    fn forward(&self, x: &[f32], w: &[f32], y: &mut [f32]) {
+    fn forward(&self, x: &[f32], w: &[f32], y: &mut [f32], epilogue: Option<&ChannelAffine>) {
         if self.by_taps() {
-            return self.forward_by_taps(x, w, y);
+            return self.forward_by_taps(x, w, y, epilogue);
         }
         let rows = self.band_rows(threads().div_ceil(self.batch));
         let bands = self.out_height.div_ceil(rows);
@@ -304,11 +316,19 @@ impl ConvKernel for ConvShape {
                 let band = band * rows..((band + 1) * rows).min(self.out_height);
                 let image = &x[n * self.channels * self.in_plane()..][..self.channels * self.in_plane()];
                 let start = n * self.out_channels * self.out_plane() + band.start * self.out_width;
+                let pixels = band.len() * self.out_width;
                 let cols = self.columns(image, band, scratch);
                 // SAFETY: `y` holds the whole output; task (n, band) alone writes
                 // the band's pixels of image n's output channels (out_channels
                 // rows of cols.cols elements, out_plane apart, from `start`).
                 unsafe { matmul_unchecked(y.at(start), self.out_plane(), weights, cols, false, parallelism) }
+                if let Some(epilogue) = epilogue {
+                    for o in 0..self.out_channels {
+                        // SAFETY: row o of the band just written, as above.
+                        let row = unsafe { y.slice(start + o * self.out_plane(), pixels) };
+                        epilogue.apply(o, row);
+                    }
+                }
             });
     }
 
@@ -318,7 +338,7 @@ impl ConvKernel for ConvShape {
             return self.input_grad_by_taps(dy, w, dx);
         }
         if let Some(transposed) = self.transposed() {
-            return transposed.forward(dy, &self.flipped_transposed_weights(w), dx);
+            return transposed.forward(dy, &self.flipped_transposed_weights(w), dx, None);
         }
         let rows = self.band_rows(1);
         let weights_t = MatRef::new(w, self.out_channels, self.unfolded_rows()).t();
@@ -408,6 +428,17 @@ impl SharedOutput {
     /// The element `offset` past the start.
     fn at(self, offset: usize) -> *mut f32 {
         self.0.wrapping_add(offset)
+    }
+
+    /// The `len` elements from `offset`.
+    ///
+    /// # Safety
+    /// They must lie inside the buffer, and no other task may touch them
+    /// while the slice lives.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn slice(&self, offset: usize, len: usize) -> &mut [f32] {
+        // SAFETY: the caller's contract.
+        unsafe { std::slice::from_raw_parts_mut(self.at(offset), len) }
     }
 }
 

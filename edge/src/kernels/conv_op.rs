@@ -3,7 +3,7 @@
 //! own, generic over a [`ConvKernel`] that does the arithmetic on
 //! contiguous slices.
 
-use super::{check_output_grad, dims4, f32_slice, KernelError};
+use super::{channel_affine::ChannelAffine, check_output_grad, dims4, f32_slice, KernelError};
 use crate::detect::ops::ConvGeometry;
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
 use std::marker::PhantomData;
@@ -21,8 +21,9 @@ pub(super) trait ConvKernel: Sized + 'static {
     /// The output's dimensions, (N, O, H', W').
     fn output_dims(&self) -> [usize; 4];
 
-    /// `y = conv(x, w)`.
-    fn forward(&self, x: &[f32], w: &[f32], y: &mut [f32]);
+    /// `y = conv(x, w)`, then `epilogue` on every output channel when given
+    /// (applied by the kernel as it writes each part of `y`).
+    fn forward(&self, x: &[f32], w: &[f32], y: &mut [f32], epilogue: Option<&ChannelAffine>);
 
     /// `dx` = the input gradient of the output gradient `dy`.
     fn input_grad(&self, dy: &[f32], w: &[f32], dx: &mut [f32]);
@@ -38,6 +39,21 @@ pub(super) fn apply<K: ConvKernel>(x: &Tensor, w: &Tensor, geometry: ConvGeometr
         .apply_op2(&w.contiguous()?, ConvOp::<K>::new(geometry, Pass::Forward))
 }
 
+/// `K`'s convolution of `x` by `w` followed by `epilogue`, off candle's
+/// graph (inference: no gradient flows through it).
+pub(super) fn apply_inference<K: ConvKernel>(
+    x: &Tensor,
+    w: &Tensor,
+    geometry: ConvGeometry,
+    epilogue: &ChannelAffine,
+) -> Result<Tensor> {
+    let op = ConvOp::<K> {
+        epilogue: Some(epilogue),
+        ..ConvOp::new(geometry, Pass::Forward)
+    };
+    x.contiguous()?.apply_op2_no_bwd(&w.contiguous()?, &op)
+}
+
 /// Which of the kernel's computations an op runs.
 #[derive(Clone, Copy, Debug)]
 enum Pass {
@@ -49,23 +65,26 @@ enum Pass {
     WeightGrad([usize; 4]),
 }
 
-struct ConvOp<K> {
+struct ConvOp<'a, K> {
     geometry: ConvGeometry,
     pass: Pass,
+    /// For [`Pass::Forward`] off the graph only.
+    epilogue: Option<&'a ChannelAffine>,
     kernel: PhantomData<fn() -> K>,
 }
 
-impl<K> ConvOp<K> {
+impl<K> ConvOp<'_, K> {
     fn new(geometry: ConvGeometry, pass: Pass) -> Self {
         Self {
             geometry,
             pass,
+            epilogue: None,
             kernel: PhantomData,
         }
     }
 }
 
-impl<K: ConvKernel> CustomOp2 for ConvOp<K> {
+impl<K: ConvKernel> CustomOp2 for ConvOp<'_, K> {
     fn name(&self) -> &'static str {
         K::OP
     }
@@ -83,8 +102,17 @@ impl<K: ConvKernel> CustomOp2 for ConvOp<K> {
                 let kernel = K::new(dims4(op, "input", l1)?, dims4(op, "weight", l2)?, self.geometry)?;
                 let (x, w) = (f32_slice(op, "input", s1, l1)?, f32_slice(op, "weight", s2, l2)?);
                 let dims = kernel.output_dims();
+                if let Some(epilogue) = self.epilogue.filter(|e| e.channels() != dims[1]) {
+                    return Err(KernelError::Shape {
+                        op,
+                        operand: "epilogue",
+                        got: vec![epilogue.channels()],
+                        expected: format!("({})", dims[1]),
+                    }
+                    .into());
+                }
                 let mut y = vec![0.0; dims.iter().product()];
-                kernel.forward(x, w, &mut y);
+                kernel.forward(x, w, &mut y, self.epilogue);
                 (dims, y)
             }
             Pass::InputGrad(dims) => {

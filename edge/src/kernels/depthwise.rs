@@ -7,7 +7,7 @@
 
 use super::conv2d::ConvShape;
 use super::conv_op::{self, ConvKernel};
-use super::KernelError;
+use super::{channel_affine::ChannelAffine, KernelError};
 use crate::detect::ops::ConvGeometry;
 use candle_core::{Result, Tensor};
 use rayon::prelude::*;
@@ -70,7 +70,7 @@ impl ConvKernel for DepthwiseShape {
     }
 
     /// One task per (image, channel) plane.
-    fn forward(&self, x: &[f32], w: &[f32], y: &mut [f32]) {
+    fn forward(&self, x: &[f32], w: &[f32], y: &mut [f32], epilogue: Option<&ChannelAffine>) {
         let stride = self.geometry.stride;
         y.par_chunks_mut(self.plane.out_plane())
             .zip(x.par_chunks(self.plane.in_plane()))
@@ -85,6 +85,9 @@ impl ConvKernel for DepthwiseShape {
                             .zip(taps)
                             .for_each(|(y, x)| *y += w[tap] * x);
                     });
+                if let Some(epilogue) = epilogue {
+                    epilogue.apply(i % self.channels, y);
+                }
             });
     }
 
@@ -132,7 +135,7 @@ impl ConvKernel for DepthwiseShape {
 
 #[cfg(test)]
 mod tests {
-    use super::super::testing::{assert_same_op, check_against_finite_differences, uniform};
+    use super::super::testing::{assert_same_op, bits, check_against_finite_differences, uniform};
     use super::*;
 
     #[test]
@@ -159,6 +162,18 @@ mod tests {
             assert_same_op(&inputs, &ours, &reference, 1e-5, &format!("case {i}"))?;
             check_against_finite_differences(&inputs, 1e-2, &ours)?;
         }
+        // At inference, with a bias and ReLU applied as each plane is written.
+        let (x, w, bias) = (
+            uniform(&[2, 3, 7, 6], 30)?,
+            uniform(&[3, 1, 3, 3], 31)?,
+            uniform(&[3], 32)?,
+        );
+        let epilogue = ChannelAffine::bias(Some(&bias), 3, true)?;
+        let fused = conv_op::apply_inference::<DepthwiseShape>(&x, &w, g(3, 1, 1, 1), &epilogue)?;
+        let separate = depthwise_conv2d(&x, &w, g(3, 1, 1, 1))?
+            .broadcast_add(&bias.reshape((1, 3, 1, 1))?)?
+            .relu()?;
+        assert!(bits(&fused)? == bits(&separate)?, "fused epilogue");
         // Where candle's input gradient has the wrong width: 9 x 8, stride 2.
         let inputs = [uniform(&[2, 3, 9, 8], 20)?, uniform(&[3, 1, 3, 3], 21)?];
         check_against_finite_differences(&inputs, 1e-2, &|t| depthwise_conv2d(&t[0], &t[1], g(3, 2, 1, 1)))

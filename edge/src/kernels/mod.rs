@@ -16,7 +16,11 @@
 //! - [`max_pool`]: max-pool with any window, stride, padding and ceil mode;
 //! - [`batch_norm`]: BatchNorm (batch or running statistics) fused with
 //!   ReLU;
-//! - [`adam`]: Adam's moment and parameter updates in place.
+//! - [`adam`]: Adam's moment and parameter updates in place;
+//! - [`channel_affine`]: a per-channel scale, shift and ReLU, which a
+//!   convolution at inference applies as it writes its output
+//!   ([`conv2d::conv2d_inference`]: the bias, or a BatchNorm on its running
+//!   statistics, folded in).
 //!
 //! The convolution and BatchNorm gradients can also be had directly
 //! ([`conv2d::conv2d_gradients`], [`batch_norm::batch_norm_untracked`]), for
@@ -25,6 +29,7 @@
 
 pub mod adam;
 pub mod batch_norm;
+pub mod channel_affine;
 pub mod conv2d;
 mod conv_op;
 pub mod depthwise;
@@ -177,6 +182,16 @@ pub(crate) mod testing {
             .map(|_| rng.random_range(-1.0..1.0))
             .collect();
         Tensor::from_vec(data, dims, &Device::Cpu)
+    }
+
+    /// The bit patterns of `t`'s values, to compare two results exactly
+    /// (NaN included).
+    pub fn bits(t: &Tensor) -> Result<Vec<u32>> {
+        Ok(t.flatten_all()?
+            .to_vec1::<f32>()?
+            .iter()
+            .map(|v| v.to_bits())
+            .collect())
     }
 
     /// Asserts that `a` and `b` have one shape and differ by at most

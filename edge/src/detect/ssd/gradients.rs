@@ -7,7 +7,7 @@
 //! the heads and the loss, from the feature maps as leaves, and the backbone's
 //! gradients then flow back layer by layer, each computed once.
 
-use super::{Block, Conv, Ssd};
+use super::{Block, Conv, Pass, Ssd};
 use crate::kernels::{
     self,
     batch_norm::{batch_norm_untracked, BatchNormGradients},
@@ -61,7 +61,7 @@ impl Ssd {
         });
         let (mut locs, mut confs) = (Vec::new(), Vec::new());
         for (head, map) in self.heads.iter().zip(sources) {
-            let (loc, conf) = head.forward(map)?;
+            let (loc, conf) = head.forward(map, Pass::Graph { train })?;
             locs.push(loc);
             confs.push(conf);
         }

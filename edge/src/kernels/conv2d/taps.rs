@@ -13,6 +13,7 @@
 //! zeroed so they add nothing). One padded copy per image replaces im2col's
 //! `k^2` copies of the input, at the price of `k^2` passes over the output.
 
+use super::super::channel_affine::ChannelAffine;
 use super::super::matmul::{matmul, parallelism_for, MatRef};
 use super::{sized, ConvShape};
 use rayon::prelude::*;
@@ -126,7 +127,13 @@ impl ConvShape {
     }
 
     /// `y = conv(x, w)`, one task per image.
-    pub(super) fn forward_by_taps(&self, x: &[f32], w: &[f32], y: &mut [f32]) {
+    pub(super) fn forward_by_taps(
+        &self,
+        x: &[f32],
+        w: &[f32],
+        y: &mut [f32],
+        epilogue: Option<&ChannelAffine>,
+    ) {
         let (columns, wp, wo) = (self.grid_columns(), self.padded_width(), self.out_width);
         let parallelism = parallelism_for(self.batch);
         y.par_chunks_mut(self.out_channels * self.out_plane())
@@ -140,6 +147,11 @@ impl ConvShape {
                 }
                 for (src, dst) in grid.chunks(wp).zip(y.chunks_mut(wo)) {
                     dst.copy_from_slice(&src[..wo]);
+                }
+                if let Some(epilogue) = epilogue {
+                    for (o, plane) in y.chunks_mut(self.out_plane()).enumerate() {
+                        epilogue.apply(o, plane);
+                    }
                 }
             });
     }

@@ -287,16 +287,17 @@ impl Module for Conv {
 impl Conv {
     /// The convolution, then `bn` (or the bias) and ReLU, in `pass`.
     fn with_activation(&self, x: &Tensor, bn: Option<&BatchNorm>, pass: Pass) -> Result<Tensor> {
-        let train = match pass {
+        match pass {
             Pass::Inference => {
-                return ops::conv2d_inference(x, &self.weight, self.bias.as_ref(), bn, true, self.geometry)
+                ops::conv2d_inference(x, &self.weight, self.bias.as_ref(), bn, true, self.geometry)
             }
-            Pass::Graph { train } => train,
-        };
-        let y = self.forward(x)?;
-        match bn {
-            Some(bn) => ops::batch_norm(&y, bn, train, true),
-            None => y.relu(),
+            Pass::Graph { train } => {
+                let y = self.forward(x)?;
+                match bn {
+                    Some(bn) => ops::batch_norm(&y, bn, train, true),
+                    None => y.relu(),
+                }
+            }
         }
     }
 }

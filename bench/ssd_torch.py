@@ -1,14 +1,16 @@
 #!/usr/bin/env python3
 """The light SSD (`ssd-light`) in PyTorch, timed like `clickbait-edge bench`.
 
-    python3 bench/ssd_torch.py [--threads 2] [--iters 10] [--json]
+    python3 bench/ssd_torch.py [--threads 2] [--iters 10] [--json] [--model ssd300-vgg16]
 
 Builds the same network as `SsdConfig::Light` in edge/src/detect/ssd.rs (same
 layers, channels, heads and 8732 default boxes; its parameter count and
 multiply-adds are printed to check against the bench's `params` and
 `gmacs_per_image`) and times, on the CPU with `--threads` threads:
 
-- `infer_ms`: one 300x300 image, eval mode, forward + softmax;
+- `infer_ms`: one 300x300 image, eval mode, forward + softmax (with
+  `--model ssd300-vgg16`, VGG16-SSD300's, whose convolutions have biases
+  and no BatchNorm, and only this, with `infer_gflops`);
 - `train_step_ms`: a batch of 4 in training mode (BatchNorm on batch
   statistics), MultiBox loss (smooth L1 + cross-entropy with 3:1 hard
   negative mining) on fixed random targets, backward, one Adam step
@@ -50,45 +52,83 @@ LIGHT = [
     ("conv", 64, 1, 1, 0), ("conv", 128, 3, 1, 0), "source",  # 3
     ("conv", 64, 1, 1, 0), ("conv", 128, 3, 1, 0), "source",  # 1
 ]
+# The backbone of SsdConfig::Ssd300Vgg16: ("conv", out, kernel, stride,
+# padding, dilation) with a bias and ReLU (no BatchNorm), ("pool", kernel,
+# stride, padding, ceil), "source", or "source-l2" (conv4_3's source, L2
+# normalised per pixel and scaled by 20 per channel).
+def _vgg16():
+    def c(out, k=3, s=1, p=1, d=1):
+        return ("conv", out, k, s, p, d)
+    pool = ("pool", 2, 2, 0, False)
+    return [
+        c(64), c(64), pool, c(128), c(128), pool, c(256), c(256), c(256), ("pool", 2, 2, 0, True),
+        c(512), c(512), c(512), "source-l2", pool, c(512), c(512), c(512), ("pool", 3, 1, 1, False),
+        c(1024, 3, 1, 6, 6), c(1024, 1, 1, 0), "source",  # fc6 dilated 6, fc7
+        c(256, 1, 1, 0), c(512, 3, 2, 1), "source", c(128, 1, 1, 0), c(256, 3, 2, 1), "source",
+        c(128, 1, 1, 0), c(256, 3, 1, 0), "source", c(128, 1, 1, 0), c(256, 3, 1, 0), "source",
+    ]
+
+
+VGG16 = _vgg16()
 # Default boxes per cell of each source (SSD300's: ratios {2} or {2, 3}).
 BOXES = [4, 6, 6, 6, 4, 4]
 CLASSES = 2
 
 
-def build(torch):
+def build(torch, spec=LIGHT):
+    """The SSD of `spec`: LIGHT (convolutions with BatchNorm) or VGG16 (with biases)."""
     nn = torch.nn
 
-    class LightSsd(nn.Module):
+    class L2Norm(nn.Module):
+        def __init__(self, channels):
+            super().__init__()
+            self.scale = nn.Parameter(torch.full((channels,), 20.0))
+
+        def forward(self, x):
+            norm = x.pow(2).sum(1, keepdim=True).sqrt() + 1e-10
+            return x / norm * self.scale.view(1, -1, 1, 1)
+
+    class Ssd(nn.Module):
         def __init__(self):
             super().__init__()
             self.layers = nn.ModuleList()
             self.loc, self.conf = nn.ModuleList(), nn.ModuleList()
+            self.sources = []
             channels = 3
-            for layer in LIGHT:
-                if layer == "source":
+            for layer in spec:
+                if layer in ("source", "source-l2"):
                     boxes = BOXES[len(self.loc)]
                     self.loc.append(nn.Conv2d(channels, boxes * 4, 3, padding=1))
                     self.conf.append(nn.Conv2d(channels, boxes * CLASSES, 3, padding=1))
-                    self.layers.append(None)
-                else:
+                    self.layers.append(L2Norm(channels) if layer == "source-l2" else nn.Identity())
+                    self.sources.append(len(self.layers) - 1)
+                elif layer[0] == "pool":
+                    _, k, s, p, ceil = layer
+                    self.layers.append(nn.MaxPool2d(k, s, p, ceil_mode=ceil))
+                elif spec is LIGHT:
                     _, out, k, s, p = layer
                     self.layers.append(nn.Sequential(
                         nn.Conv2d(channels, out, k, s, p, bias=False), nn.BatchNorm2d(out), nn.ReLU()))
+                    channels = out
+                else:
+                    _, out, k, s, p, d = layer
+                    self.layers.append(nn.Sequential(nn.Conv2d(channels, out, k, s, p, d), nn.ReLU()))
                     channels = out
 
         def forward(self, x):
             locs, confs, heads = [], [], 0
             n = x.shape[0]
-            for layer in self.layers:
-                if layer is None:
-                    locs.append(self.loc[heads](x).permute(0, 2, 3, 1).reshape(n, -1, 4))
-                    confs.append(self.conf[heads](x).permute(0, 2, 3, 1).reshape(n, -1, CLASSES))
+            for i, layer in enumerate(self.layers):
+                if i in self.sources:
+                    source = layer(x)  # the L2 norm feeds the heads only
+                    locs.append(self.loc[heads](source).permute(0, 2, 3, 1).reshape(n, -1, 4))
+                    confs.append(self.conf[heads](source).permute(0, 2, 3, 1).reshape(n, -1, CLASSES))
                     heads += 1
                 else:
                     x = layer(x)
             return torch.cat(locs, 1), torch.cat(confs, 1)
 
-    return LightSsd()
+    return Ssd()
 
 
 def macs(model, torch):
@@ -211,6 +251,8 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--iters", type=int, default=10)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--model", choices=["ssd-light", "ssd300-vgg16"], default="ssd-light",
+                    help="ssd300-vgg16: inference only, as `clickbait-edge bench --model ssd300-vgg16 --infer-only`")
     ap.add_argument("--ops", action="store_true", help="time each operation alone, next to clickbait-edge bench --ops")
     ap.add_argument("--bin", type=Path, default=ROOT / "target" / "release" / "clickbait-edge",
                     help="with --ops: the clickbait-edge binary (built with cargo --release unless --no-build)")
@@ -235,7 +277,7 @@ def main():
         return
 
     torch.manual_seed(0)
-    model = build(torch)
+    model = build(torch, VGG16 if args.model == "ssd300-vgg16" else LIGHT)
     params = sum(p.numel() for p in model.parameters())
     gmacs = macs(model, torch) / 1e9
 
@@ -248,6 +290,15 @@ def main():
             conf.softmax(-1)
 
     infer_ms, infer_min_ms = timings_ms(args.iters, infer)
+    result = {
+        "model": args.model, "framework": f"torch {torch.__version__}", "threads": args.threads,
+        "params": params, "gmacs_per_image": gmacs, "infer_ms": infer_ms, "infer_min_ms": infer_min_ms,
+        # Two FLOPs per multiply-add, as the Rust bench's figure.
+        "infer_gflops": 2.0 * gmacs / infer_ms * 1e3, "train_step_ms": None, "train_step_min_ms": None,
+    }
+    if args.model == "ssd300-vgg16":
+        print(json.dumps(result) if args.json else json.dumps(result, indent=2))
+        return
 
     batch = torch.randn(4, 3, 300, 300)
     labels = torch.zeros(4, 8732, dtype=torch.long)
@@ -262,12 +313,7 @@ def main():
         multibox_loss(torch, loc, conf, loc_t, labels).backward()
         adam.step()
 
-    train_step_ms, train_step_min_ms = timings_ms(args.iters, step)
-    result = {
-        "model": "ssd-light", "framework": f"torch {torch.__version__}", "threads": args.threads,
-        "params": params, "gmacs_per_image": gmacs, "infer_ms": infer_ms, "infer_min_ms": infer_min_ms,
-        "train_step_ms": train_step_ms, "train_step_min_ms": train_step_min_ms,
-    }
+    result["train_step_ms"], result["train_step_min_ms"] = timings_ms(args.iters, step)
     print(json.dumps(result) if args.json else json.dumps(result, indent=2))
 
 

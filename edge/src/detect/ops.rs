@@ -196,7 +196,7 @@ fn pad_neg_inf(x: &Tensor, top: usize, bottom: usize, left: usize, right: usize)
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels::testing::{bits, uniform};
+    use crate::kernels::testing::{assert_close, uniform};
     use candle_core::{Device, Var};
 
     #[test]
@@ -236,9 +236,8 @@ mod tests {
             ];
             for (bias, bn, relu, want) in runs {
                 let got = conv2d_inference(&x, &w, bias, bn, relu, g)?;
-                assert_eq!(got.dims(), want.dims());
                 let what = format!("case {i}, bias {}, relu {relu}", bias.is_some());
-                assert!(bits(&got)? == bits(&want)?, "{what}");
+                assert_close(&got, &want, 0.0, &what)?;
             }
         }
         Ok(())

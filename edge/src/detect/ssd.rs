@@ -604,7 +604,7 @@ mod tests {
 
     #[test]
     fn inference_gives_the_graph_pass_values_to_the_bit() -> Result<()> {
-        use crate::kernels::testing::bits;
+        use crate::kernels::testing::assert_close;
         let dev = Device::Cpu;
         for config in [SsdConfig::Tiny, SsdConfig::Light] {
             let varmap = VarMap::new();
@@ -618,9 +618,8 @@ mod tests {
             ssd.forward_t(&x, true)?; // running statistics off theirs
             let (loc, conf) = ssd.forward_t(&x, false)?;
             let (fused_loc, fused_conf) = ssd.infer(&x)?;
-            for (a, b) in [(loc, fused_loc), (conf, fused_conf)] {
-                assert!(bits(&a)? == bits(&b)?, "{config}");
-            }
+            assert_close(&fused_loc, &loc, 0.0, &format!("{config} offsets"))?;
+            assert_close(&fused_conf, &conf, 0.0, &format!("{config} logits"))?;
         }
         Ok(())
     }

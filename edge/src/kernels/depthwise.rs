@@ -135,7 +135,7 @@ impl ConvKernel for DepthwiseShape {
 
 #[cfg(test)]
 mod tests {
-    use super::super::testing::{assert_same_op, bits, check_against_finite_differences, uniform};
+    use super::super::testing::{assert_close, assert_same_op, check_against_finite_differences, uniform};
     use super::*;
 
     #[test]
@@ -173,7 +173,7 @@ mod tests {
         let separate = depthwise_conv2d(&x, &w, g(3, 1, 1, 1))?
             .broadcast_add(&bias.reshape((1, 3, 1, 1))?)?
             .relu()?;
-        assert!(bits(&fused)? == bits(&separate)?, "fused epilogue");
+        assert_close(&fused, &separate, 0.0, "fused epilogue")?;
         // Where candle's input gradient has the wrong width: 9 x 8, stride 2.
         let inputs = [uniform(&[2, 3, 9, 8], 20)?, uniform(&[3, 1, 3, 3], 21)?];
         check_against_finite_differences(&inputs, 1e-2, &|t| depthwise_conv2d(&t[0], &t[1], g(3, 2, 1, 1)))

@@ -184,16 +184,6 @@ pub(crate) mod testing {
         Tensor::from_vec(data, dims, &Device::Cpu)
     }
 
-    /// The bit patterns of `t`'s values, to compare two results exactly
-    /// (NaN included).
-    pub fn bits(t: &Tensor) -> Result<Vec<u32>> {
-        Ok(t.flatten_all()?
-            .to_vec1::<f32>()?
-            .iter()
-            .map(|v| v.to_bits())
-            .collect())
-    }
-
     /// Asserts that `a` and `b` have one shape and differ by at most
     /// `tol * (1 + |b|)` anywhere.
     pub fn assert_close(a: &Tensor, b: &Tensor, tol: f32, what: &str) -> Result<()> {

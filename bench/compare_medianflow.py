@@ -13,6 +13,9 @@ trackers' figures side by side. Frame decoding is outside both timings.
 With `--repeat N` each tracker replays every folder N times, the two
 alternating, and the speed is each one's best run: on a shared machine a
 single run's speed swings by up to 2x, which hides a 1.5x difference.
+With `--threads N` both trackers share each update over N threads (OpenCV's
+`cv2.setNumThreads`, our `track --threads`); by default each uses its own
+default, OpenCV all cores and ours up to four.
 
 On first use it creates bench/.venv and installs opencv-contrib-python-headless
 and numpy there, then re-runs itself inside it.
@@ -113,26 +116,36 @@ def main():
                         help="extra argument for `clickbait-edge track` (repeatable)")
     parser.add_argument("--repeat", type=int, default=1,
                         help="replays per tracker and folder, alternating; fps is the best (default 1)")
+    parser.add_argument("--threads", type=int,
+                        help="threads per update for both trackers (default: each its own default)")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = parser.parse_args()
     if args.repeat < 1:
         parser.error("--repeat must be at least 1")
+    if args.threads is not None and args.threads < 1:
+        parser.error("--threads must be at least 1")
     if not args.no_build:
         subprocess.run(["cargo", "build", "--release", "-q", "-p", "clickbait-edge"], cwd=ROOT, check=True)
 
     import cv2
 
+    ours_args = list(args.ours_arg)
+    if args.threads is not None:
+        cv2.setNumThreads(args.threads)
+        ours_args += ["--threads", str(args.threads)]
     results = {}
     for seq in args.seqs:
         runs = {"ours": [], "opencv": []}
         for _ in range(args.repeat):
-            runs["ours"].append(replay_ours(args.bin, seq, args.ours_arg))
+            runs["ours"].append(replay_ours(args.bin, seq, ours_args))
             runs["opencv"].append(replay_opencv(seq))
         results[str(seq)] = {name: best_speed(seq, name, r) for name, r in runs.items()}
     if args.json:
         print(json.dumps(results))
         return
-    print(f"OpenCV {cv2.__version__}, {cv2.getNumThreads()} threads; ours: {args.bin.name} {' '.join(args.ours_arg)}; "
+    threads = results and next(iter(results.values()))["ours"].get("threads")
+    print(f"OpenCV {cv2.__version__}, {cv2.getNumThreads()} threads; ours: {args.bin.name} {' '.join(ours_args)}, "
+          f"{threads} threads; "
           f"fps: best of {args.repeat}")
     header = f"{'sequence':<28} {'frames':>6} {'targets':>7} {'tracker':<7} {'clicks':>6} {'scored':>6} " \
              f"{'meanIoU':>7} {'succ@.5':>7} {'fps':>7} {'speed':>6}"

@@ -43,6 +43,10 @@ pub struct Args {
     /// not run; iou on scored frames) to this file.
     #[arg(long)]
     records: Option<PathBuf>,
+    /// Threads each tracker update shares its points over (the result is
+    /// the same for any number); by default the cores, at most 4.
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
+    threads: Option<u16>,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
@@ -180,7 +184,11 @@ fn records_csv(run: &Replay) -> String {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let seq = Sequence::open(&args.seq)
         .with_context(|| format!("reading sequence folder {}", args.seq.display()))?;
-    let mut tracker = MedianFlow::new(args.tuning.params());
+    let params = args.tuning.params();
+    let mut tracker = match args.threads {
+        Some(threads) => MedianFlow::with_threads(params, threads.into()),
+        None => MedianFlow::new(params),
+    };
     let run = replay_with_clicks(&args, &seq, &mut tracker)?;
     if let Some(path) = &args.records {
         std::fs::write(path, records_csv(&run)).with_context(|| format!("writing {}", path.display()))?;
@@ -193,6 +201,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "mean_iou": run.mean_iou(),
         "success_050": run.success(0.5),
         "fps": run.calls_per_second(),
+        "threads": tracker.threads(),
     });
     if args.json {
         super::print_json(&summary)

@@ -24,6 +24,18 @@ impl Point {
     }
 }
 
+/// Where [`LucasKanade::track`] took one point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Flow {
+    /// The point's position in the next frame.
+    pub to: Point,
+    /// Whether the window was textured enough and `to` lies in the frame.
+    pub found: bool,
+    /// Where the point's flow belongs (the point itself when its window was
+    /// flat; see [`LucasKanade::track`]).
+    pub anchor: Point,
+}
+
 /// Settings of the flow search.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LucasKanadeParams {
@@ -47,6 +59,13 @@ pub struct LucasKanadeParams {
     /// levels, the narrow one then places the point without averaging the
     /// flow over a wide neighbourhood.
     pub finest_window_radius: Option<usize>,
+}
+
+impl LucasKanadeParams {
+    /// The smallest pyramid level side the solver can use.
+    pub fn min_level_side(&self) -> usize {
+        2 * self.window_radius + 3
+    }
 }
 
 impl Default for LucasKanadeParams {
@@ -106,31 +125,15 @@ impl LucasKanade {
         self.radius = radius.clamp(1, self.params.window_radius.max(1));
     }
 
-    /// The smallest pyramid level side the solver can use.
-    pub fn min_level_side(&self) -> usize {
-        2 * self.params.window_radius + 3
-    }
-
-    /// Follows every point of `from` (frame sample coordinates) from `prev`
-    /// into `next`, writing the positions to `to` and, to `found`, whether the
-    /// window was textured enough and the result lies inside the frame. The
-    /// search starts at each point's own position.
+    /// Follows `p` (frame sample coordinates) from `prev` into `next`,
+    /// starting the search at `p` itself.
     ///
     /// A window's flow is that of its texture, which need not be centred on
-    /// the point: when `anchors` is given, it receives for each point where
-    /// its flow belongs, the position at which a linear motion field
+    /// the point: [`Flow::anchor`] is where a linear motion field
     /// (translation plus scale) has the displacement the solver found. Scale
-    /// is measured between anchors, as the points of a small target on a
-    /// flat background all lean towards the target's texture.
-    pub fn track(
-        &mut self,
-        prev: &Pyramid,
-        next: &Pyramid,
-        from: &[Point],
-        to: &mut [Point],
-        found: &mut [bool],
-        mut anchors: Option<&mut [Point]>,
-    ) {
+    /// is best measured between anchors, as the points of a small target on
+    /// a flat background all lean towards the target's texture.
+    pub fn track(&mut self, prev: &Pyramid, next: &Pyramid, p: Point) -> Flow {
         // Level 0 always exists once built, so at least one level runs.
         let levels = self
             .params
@@ -141,40 +144,41 @@ impl LucasKanade {
         let (width, height) = next.frame_size();
         let (prev_x, prev_y) = prev.origin();
         let (next_x, next_y) = next.origin();
-        for (index, ((&p, q), ok)) in from.iter().zip(to.iter_mut()).zip(found.iter_mut()).enumerate() {
-            let top = (1u32 << (levels - 1)) as f32;
-            // Each pyramid in its own level coordinates.
-            let mut guess = Point::new((p.x - next_x) / top, (p.y - next_y) / top);
-            *ok = true;
-            for level in (0..levels).rev() {
-                let radius = self.radius;
-                if level == 0 {
-                    if let Some(fine) = self.params.finest_window_radius {
-                        self.radius = fine.clamp(1, radius);
-                    }
-                }
-                let scale = (1u32 << level) as f32;
-                let at = Point::new((p.x - prev_x) / scale, (p.y - prev_y) / scale);
-                let textured = self.refine(prev, next, level, at, &mut guess);
-                self.radius = radius;
-                if level == 0 {
-                    *ok = textured;
-                    if let Some(anchors) = anchors.as_deref_mut() {
-                        let lean = if textured { self.lean } else { Point::default() };
-                        anchors[index] = Point::new(p.x + lean.x, p.y + lean.y);
-                    }
-                } else {
-                    guess = Point::new(guess.x * 2.0, guess.y * 2.0);
+        let top = (1u32 << (levels - 1)) as f32;
+        // Each pyramid in its own level coordinates.
+        let mut guess = Point::new((p.x - next_x) / top, (p.y - next_y) / top);
+        let mut flow = Flow {
+            to: p,
+            found: true,
+            anchor: p,
+        };
+        for level in (0..levels).rev() {
+            let radius = self.radius;
+            if level == 0 {
+                if let Some(fine) = self.params.finest_window_radius {
+                    self.radius = fine.clamp(1, radius);
                 }
             }
-            guess = Point::new(guess.x + next_x, guess.y + next_y);
-            *q = guess;
-            let inside = guess.x >= -0.5
-                && guess.y >= -0.5
-                && guess.x <= width as f32 - 0.5
-                && guess.y <= height as f32 - 0.5;
-            *ok &= inside;
+            let scale = (1u32 << level) as f32;
+            let at = Point::new((p.x - prev_x) / scale, (p.y - prev_y) / scale);
+            let textured = self.refine(prev, next, level, at, &mut guess);
+            self.radius = radius;
+            if level == 0 {
+                flow.found = textured;
+                if textured {
+                    flow.anchor = Point::new(p.x + self.lean.x, p.y + self.lean.y);
+                }
+            } else {
+                guess = Point::new(guess.x * 2.0, guess.y * 2.0);
+            }
         }
+        flow.to = Point::new(guess.x + next_x, guess.y + next_y);
+        let inside = flow.to.x >= -0.5
+            && flow.to.y >= -0.5
+            && flow.to.x <= width as f32 - 0.5
+            && flow.to.y <= height as f32 - 0.5;
+        flow.found &= inside;
+        flow
     }
 
     /// Gauss-Newton iterations at one level: moves `guess` (in `next`) so its
@@ -326,8 +330,6 @@ mod tests {
         let prev = pyramid(&textured(160, 120, 0.0, 0.0, 1.0));
         let next = pyramid(&textured(160, 120, dx as f64, dy as f64, 1.0));
         let from = [Point::new(60.0, 50.0), Point::new(100.0, 70.0)];
-        let mut to = [Point::default(); 2];
-        let mut found = [false; 2];
         for finest_window_radius in [None, Some(1)] {
             let mut lk = LucasKanade::new(LucasKanadeParams {
                 window_radius: 4,
@@ -335,30 +337,23 @@ mod tests {
                 finest_window_radius,
                 ..Default::default()
             });
-            lk.track(&prev, &next, &from, &mut to, &mut found, None);
-            for (p, q) in from.iter().zip(&to) {
+            for p in from {
+                let flow = lk.track(&prev, &next, p);
+                let q = flow.to;
                 assert!(
-                    (q.x - p.x - dx).abs() < 0.15 && (q.y - p.y - dy).abs() < 0.15,
-                    "{finest_window_radius:?}: {p:?} -> {q:?}"
+                    flow.found && (q.x - p.x - dx).abs() < 0.15 && (q.y - p.y - dy).abs() < 0.15,
+                    "{finest_window_radius:?}: {p:?} -> {flow:?}"
                 );
             }
         }
-        assert_eq!(found, [true, true]);
     }
 
     #[test]
     fn flat_windows_are_not_found() {
         let flat = pyramid(&image::RgbImage::from_pixel(64, 64, image::Rgb([120; 3])));
-        let mut to = [Point::default()];
-        let mut found = [true];
-        LucasKanade::new(LucasKanadeParams::default()).track(
-            &flat,
-            &flat,
-            &[Point::new(30.0, 30.0)],
-            &mut to,
-            &mut found,
-            None,
-        );
-        assert_eq!(found, [false]);
+        let p = Point::new(30.0, 30.0);
+        let flow = LucasKanade::new(LucasKanadeParams::default()).track(&flat, &flat, p);
+        assert!(!flow.found);
+        assert_eq!(flow.anchor, p);
     }
 }

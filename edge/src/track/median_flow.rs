@@ -152,56 +152,137 @@ impl MedianFlowParams {
     }
 }
 
+/// Most threads [`MedianFlow::new`] shares an update's points over. An
+/// update is about a millisecond of work, so starting more threads soon
+/// costs more than they save (two were measured, on two cores).
+pub const MAX_THREADS: usize = 4;
+
 /// The Median Flow tracker. Holds the last frame's pyramid and every
 /// per-point buffer, so an update allocates nothing once the first frames
 /// have sized them.
+///
+/// Each point is followed forwards, back and correlated on its own, so an
+/// update shares the points out to a few threads; the result does not
+/// depend on how many.
 #[derive(Clone, Debug)]
 pub struct MedianFlow {
     params: MedianFlowParams,
-    flow: LucasKanade,
     /// The last frame tracked from, and the new one being tracked into.
     prev: Pyramid,
     next: Pyramid,
     target: Option<BBox>,
-    points: Points,
+    /// The grid points of the current update, in grid order.
+    points: Vec<Tracked>,
+    /// One per thread.
+    followers: Vec<Follower>,
+    /// Indices of the points that passed both filters.
+    kept: Vec<usize>,
+    /// Values whose median is taken; reused for each median in turn.
+    values: Vec<f32>,
     /// The target's content on the start frame, and a candidate's, for
     /// [`MedianFlowParams::reanchor`].
     template: Vec<f32>,
     candidate: Vec<f32>,
 }
 
-/// Per-point scratch of one update, indexed by grid point.
-#[derive(Clone, Debug, Default)]
-struct Points {
-    start: Vec<Point>,
-    forward: Vec<Point>,
-    back: Vec<Point>,
-    /// Where each point's forward flow belongs (see [`LucasKanade::track`]).
-    anchor: Vec<Point>,
-    found_forward: Vec<bool>,
-    found_back: Vec<bool>,
-    fb_error: Vec<f32>,
-    ncc: Vec<f32>,
-    kept: Vec<usize>,
-    /// Values whose median is taken; reused for each median in turn.
-    values: Vec<f32>,
+/// One grid point through an update.
+#[derive(Clone, Copy, Debug, Default)]
+struct Tracked {
+    start: Point,
+    forward: Point,
+    found_forward: bool,
+    /// Where the forward flow belongs (see [`LucasKanade::track`]).
+    anchor: Point,
+    fb_error: f32,
+    ncc: f32,
+}
+
+/// What one thread needs to follow its share of the points. Aligned so
+/// that no two followers share a cache line: their solvers write their
+/// state for every window.
+#[derive(Clone, Debug)]
+#[repr(align(128))]
+struct Follower {
+    flow: LucasKanade,
     patch_prev: Vec<f32>,
     patch_next: Vec<f32>,
 }
 
+/// Where the NCC patches of an update are sampled: `side` samples across on
+/// pyramid `level`.
+#[derive(Clone, Copy, Debug)]
+struct NccPatch {
+    level: usize,
+    side: usize,
+}
+
+impl Follower {
+    /// Tracks `point` forwards from `prev` to `next` and back, and
+    /// correlates its patches.
+    fn follow(&mut self, prev: &Pyramid, next: &Pyramid, patch: NccPatch, point: &mut Tracked) {
+        let forward = self.flow.track(prev, next, point.start);
+        point.forward = forward.to;
+        point.found_forward = forward.found;
+        point.anchor = forward.anchor;
+        let back = self.flow.track(next, prev, forward.to);
+        let error = point.start.distance(back.to);
+        point.fb_error = if error.is_finite() { error } else { f32::INFINITY };
+        let n = patch.side * patch.side;
+        sample_patch(prev, patch, point.start, &mut self.patch_prev[..n]);
+        sample_patch(next, patch, point.forward, &mut self.patch_next[..n]);
+        point.ncc = ncc(&self.patch_prev[..n], &self.patch_next[..n]);
+    }
+}
+
+/// The `patch` of `pyramid` centred on frame point `at`, into `out`.
+fn sample_patch(pyramid: &Pyramid, patch: NccPatch, at: Point, out: &mut [f32]) {
+    let scale = (1u32 << patch.level) as f32;
+    let half = (patch.side as f32 - 1.0) / 2.0;
+    let (x, y) = pyramid.origin();
+    pyramid.levels()[patch.level].sample_grid(
+        (at.x - x) / scale - half,
+        (at.y - y) / scale - half,
+        patch.side,
+        patch.side,
+        out,
+    );
+}
+
 impl MedianFlow {
-    /// A tracker with `params`; it tracks nothing until [`Tracker::init`].
+    /// A tracker with `params`, sharing its updates over as many threads as
+    /// the machine has cores, at most [`MAX_THREADS`]; it tracks nothing
+    /// until [`Tracker::init`].
     pub fn new(params: MedianFlowParams) -> Self {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        Self::with_threads(params, cores.min(MAX_THREADS))
+    }
+
+    /// A tracker with `params` whose updates use `threads` threads (at
+    /// least one).
+    pub fn with_threads(params: MedianFlowParams, threads: usize) -> Self {
+        let side = params.ncc_window.max(MIN_NCC_WINDOW);
+        let follower = Follower {
+            flow: LucasKanade::new(params.flow),
+            patch_prev: vec![0.0; side * side],
+            patch_next: vec![0.0; side * side],
+        };
         Self {
             params,
-            flow: LucasKanade::new(params.flow),
             prev: Pyramid::default(),
             next: Pyramid::default(),
             target: None,
-            points: Points::default(),
+            points: Vec::with_capacity(params.grid * params.grid),
+            followers: vec![follower; threads.max(1)],
+            kept: Vec::new(),
+            values: Vec::new(),
             template: vec![0.0; TEMPLATE_SIDE * TEMPLATE_SIDE],
             candidate: vec![0.0; TEMPLATE_SIDE * TEMPLATE_SIDE],
         }
+    }
+
+    /// Threads an update uses.
+    pub fn threads(&self) -> usize {
+        self.followers.len()
     }
 
     /// `bbox`'s content on `pyramid`'s frame, [`TEMPLATE_SIDE`] samples per
@@ -265,7 +346,7 @@ impl MedianFlow {
         // A region shorter than the coarsest level needs would lose levels
         // and with them the reach for fast motion (a target entering at the
         // frame's edge, where the region is cut).
-        let need = scale * self.flow.min_level_side();
+        let need = scale * flow.min_level_side();
         let (x, w) = span(around.x - grow, around.right() + grow, need, width);
         let (y, h) = span(around.y - grow, around.bottom() + grow, need, height);
         Region { x, y, w, h }
@@ -283,101 +364,72 @@ impl MedianFlow {
         Ok(())
     }
 
-    /// Fills `points.start` with the grid over `target`, `grid` points per
-    /// side at the centres of equal cells (OpenCV's layout).
+    /// Lays the grid over `target`, `grid` points per side at the centres of
+    /// equal cells (OpenCV's layout), into `self.points`.
     fn lay_grid(&mut self, target: &BBox) {
         let n = self.params.grid;
         let (cell_w, cell_h) = (target.w / n as f64, target.h / n as f64);
-        let start = &mut self.points.start;
-        start.clear();
+        self.points.clear();
         for row in 0..n {
             for col in 0..n {
                 // Continuous coordinates to sample coordinates: -0.5.
                 let x = target.x + cell_w * (col as f64 + 0.5) - 0.5;
                 let y = target.y + cell_h * (row as f64 + 0.5) - 0.5;
-                start.push(Point::new(x as f32, y as f32));
+                self.points.push(Tracked {
+                    start: Point::new(x as f32, y as f32),
+                    ..Tracked::default()
+                });
             }
         }
-        let len = start.len();
-        let p = &mut self.points;
-        for buf in [&mut p.forward, &mut p.back, &mut p.anchor] {
-            buf.resize(len, Point::default());
-        }
-        for buf in [&mut p.found_forward, &mut p.found_back] {
-            buf.resize(len, false);
-        }
-        for buf in [&mut p.fb_error, &mut p.ncc] {
-            buf.resize(len, 0.0);
-        }
-        let side = self.params.ncc_window.max(MIN_NCC_WINDOW);
-        p.patch_prev.resize(side * side, 0.0);
-        p.patch_next.resize(side * side, 0.0);
     }
 
-    /// The NCC of every point's patch in the last frame with its tracked
-    /// patch in the new one, into `points.ncc` (-1 where a patch is flat).
-    fn correlate(&mut self, side: usize) {
+    /// Where NCC compares patches of `side` frame pixels: on the coarsest
+    /// level that keeps [`MedianFlowParams::ncc_min_samples`] across.
+    fn ncc_patch(&self, side: usize) -> NccPatch {
         let level = self.params.ncc_min_samples.map_or(0, |least| {
             let coarser = (side / least.max(1)).max(1).ilog2() as usize;
             coarser.min(self.prev.levels().len().min(self.next.levels().len()) - 1)
         });
-        let scale = (1u32 << level) as f32;
-        let side = side.div_ceil(1 << level);
-        let half = (side as f32 - 1.0) / 2.0;
-        let (prev_x, prev_y) = self.prev.origin();
-        let (next_x, next_y) = self.next.origin();
-        let prev = &self.prev.levels()[level];
-        let next = &self.next.levels()[level];
-        let p = &mut self.points;
-        for i in 0..p.start.len() {
-            let (a, b) = (p.start[i], p.forward[i]);
-            prev.sample_grid(
-                (a.x - prev_x) / scale - half,
-                (a.y - prev_y) / scale - half,
-                side,
-                side,
-                &mut p.patch_prev,
-            );
-            next.sample_grid(
-                (b.x - next_x) / scale - half,
-                (b.y - next_y) / scale - half,
-                side,
-                side,
-                &mut p.patch_next,
-            );
-            p.ncc[i] = ncc(&p.patch_prev[..side * side], &p.patch_next[..side * side]);
+        NccPatch {
+            level,
+            side: side.div_ceil(1 << level),
         }
+    }
+
+    /// Follows every grid point from `self.prev` to `self.next` (see
+    /// [`Follower::follow`]), a share of consecutive points per follower,
+    /// each on its own thread.
+    fn follow_points(&mut self, patch: NccPatch) {
+        let (prev, next) = (&self.prev, &self.next);
+        let share = self.points.len().div_ceil(self.followers.len()).max(1);
+        let mut shares = self.points.chunks_mut(share).zip(&mut self.followers);
+        let follow_share = move |(points, follower): (&mut [Tracked], &mut Follower)| {
+            for point in points {
+                follower.follow(prev, next, patch, point);
+            }
+        };
+        // The calling thread takes the first share itself.
+        let Some(first) = shares.next() else {
+            return;
+        };
+        std::thread::scope(|scope| {
+            for rest in shares {
+                scope.spawn(move || follow_share(rest));
+            }
+            follow_share(first);
+        });
     }
 
     /// One Median Flow step from `self.prev` to `self.next`: the new box.
     fn step(&mut self, target: BBox) -> Result<BBox, TrackFailure> {
         self.lay_grid(&target);
-        let radius = self.params.flow.window_radius;
-        self.flow.set_window_radius(if self.params.window_fits_box {
+        let radius = if self.params.window_fits_box {
             (target.w.min(target.h) / 4.0) as usize
         } else {
-            radius
-        });
-        let p = &mut self.points;
-        self.flow.track(
-            &self.prev,
-            &self.next,
-            &p.start,
-            &mut p.forward,
-            &mut p.found_forward,
-            self.params.anchored_scale.then_some(&mut p.anchor[..]),
-        );
-        self.flow.track(
-            &self.next,
-            &self.prev,
-            &p.forward,
-            &mut p.back,
-            &mut p.found_back,
-            None,
-        );
-        for i in 0..p.start.len() {
-            let error = p.start[i].distance(p.back[i]);
-            p.fb_error[i] = if error.is_finite() { error } else { f32::INFINITY };
+            self.params.flow.window_radius
+        };
+        for follower in &mut self.followers {
+            follower.flow.set_window_radius(radius);
         }
         let ncc_side = if self.params.ncc_fits_box {
             (target.w.min(target.h) as usize)
@@ -385,38 +437,34 @@ impl MedianFlow {
         } else {
             self.params.ncc_window
         };
-        self.correlate(ncc_side);
+        self.follow_points(self.ncc_patch(ncc_side));
 
-        let p = &mut self.points;
-        let count = p.start.len();
-        let fb_median = median_of(&mut p.values, p.fb_error.iter().copied());
+        let (points, values) = (&self.points, &mut self.values);
+        let fb_median = median_of(values, points.iter().map(|p| p.fb_error));
         if let Some(limit) = self.params.max_fb_median {
             if fb_median.is_nan() || fb_median > limit {
                 return Err(TrackFailure::Unreliable { fb_median });
             }
         }
-        let ncc_median = median_of(&mut p.values, p.ncc.iter().copied());
-        p.kept.clear();
-        p.kept
-            .extend((0..count).filter(|&i| p.fb_error[i] <= fb_median && p.ncc[i] >= ncc_median));
-        if p.kept.is_empty() || !p.found_forward.contains(&true) {
+        let ncc_median = median_of(values, points.iter().map(|p| p.ncc));
+        let kept = &mut self.kept;
+        kept.clear();
+        kept.extend(
+            (0..points.len()).filter(|&i| points[i].fb_error <= fb_median && points[i].ncc >= ncc_median),
+        );
+        if kept.is_empty() || !points.iter().any(|p| p.found_forward) {
             return Err(TrackFailure::NoPoints);
         }
 
+        let moved = |p: &Tracked| Point::new(p.forward.x - p.start.x, p.forward.y - p.start.y);
         let shift = Point::new(
-            median_of(
-                &mut p.values,
-                p.kept.iter().map(|&i| p.forward[i].x - p.start[i].x),
-            ),
-            median_of(
-                &mut p.values,
-                p.kept.iter().map(|&i| p.forward[i].y - p.start[i].y),
-            ),
+            median_of(values, kept.iter().map(|&i| moved(&points[i]).x)),
+            median_of(values, kept.iter().map(|&i| moved(&points[i]).y)),
         );
-        let scale = if p.kept.len() == 1 {
+        let scale = if kept.len() == 1 {
             1.0
         } else {
-            median_scale(p, self.params.anchored_scale)
+            median_scale(points, kept, values, self.params.anchored_scale)
         };
         if let Some(limit) = self.params.max_zoom {
             if !(1.0 / limit..=limit).contains(&scale) {
@@ -426,16 +474,11 @@ impl MedianFlow {
 
         // Points that disagree with the box's motion: the target is not
         // moving as one rigid patch any more.
-        let residual_at = |i: usize| {
-            (p.forward[i].x - p.start[i].x - shift.x).hypot(p.forward[i].y - p.start[i].y - shift.y)
-        };
+        let residual_of = |p: &Tracked| (moved(p).x - shift.x).hypot(moved(p).y - shift.y);
         let residual = if self.params.residual_of_kept {
-            median_of(&mut p.values, p.kept.iter().map(|&i| residual_at(i)))
+            median_of(values, kept.iter().map(|&i| residual_of(&points[i])))
         } else {
-            median_of(
-                &mut p.values,
-                (0..count).filter(|&i| p.found_forward[i]).map(residual_at),
-            )
+            median_of(values, points.iter().filter(|p| p.found_forward).map(residual_of))
         };
         if residual > self.params.max_residual {
             return Err(TrackFailure::Residual { median_px: residual });
@@ -459,7 +502,7 @@ impl Tracker for MedianFlow {
         self.target = None;
         self.check_box(&target, frame.width() as f64, frame.height() as f64)?;
         let region = self.search_region(frame, &target);
-        let (levels, min_side) = (self.params.flow.levels, self.flow.min_level_side());
+        let (levels, min_side) = (self.params.flow.levels, self.params.flow.min_level_side());
         self.prev.build(frame, region, levels, min_side);
         if self.params.reanchor.is_some() {
             Self::sample_box(&self.prev, &target, (0, 0), &mut self.template);
@@ -476,7 +519,7 @@ impl Tracker for MedianFlow {
             return Err(TrackFailure::FrameSize { expected, got });
         }
         let region = self.search_region(frame, &target);
-        let (levels, min_side) = (self.params.flow.levels, self.flow.min_level_side());
+        let (levels, min_side) = (self.params.flow.levels, self.params.flow.min_level_side());
         self.next.build(frame, region, levels, min_side);
         let moved = self.step(target)?;
         let moved = self.reanchor(moved);
@@ -499,34 +542,35 @@ fn span(lo: f64, hi: f64, need: usize, limit: usize) -> (usize, usize) {
     (start, len)
 }
 
-/// The median ratio of pairwise distances between the kept points after and
-/// before the step: the box's scale change. With `anchored`, distances are
-/// between the points' anchors, each moved by its point's flow.
-fn median_scale(p: &mut Points, anchored: bool) -> f32 {
-    let from = if anchored { &p.anchor } else { &p.start };
-    let to = |i: usize| {
+/// The median ratio of pairwise distances between the `kept` points after
+/// and before the step: the box's scale change. With `anchored`, distances
+/// are between the points' anchors, each moved by its point's flow.
+fn median_scale(points: &[Tracked], kept: &[usize], values: &mut Vec<f32>, anchored: bool) -> f32 {
+    let from = |p: &Tracked| if anchored { p.anchor } else { p.start };
+    let to = |p: &Tracked| {
         if anchored {
             Point::new(
-                from[i].x + p.forward[i].x - p.start[i].x,
-                from[i].y + p.forward[i].y - p.start[i].y,
+                p.anchor.x + p.forward.x - p.start.x,
+                p.anchor.y + p.forward.y - p.start.y,
             )
         } else {
-            p.forward[i]
+            p.forward
         }
     };
-    p.values.clear();
-    for (k, &i) in p.kept.iter().enumerate() {
-        for &j in &p.kept[..k] {
-            let before = from[i].distance(from[j]);
+    values.clear();
+    for (k, &i) in kept.iter().enumerate() {
+        for &j in &kept[..k] {
+            let (a, b) = (&points[i], &points[j]);
+            let before = from(a).distance(from(b));
             if before > 0.0 {
-                p.values.push(to(i).distance(to(j)) / before);
+                values.push(to(a).distance(to(b)) / before);
             }
         }
     }
-    if p.values.is_empty() {
+    if values.is_empty() {
         1.0
     } else {
-        median(&mut p.values)
+        median(values)
     }
 }
 
@@ -634,7 +678,7 @@ mod tests {
             let region = tracker.search_region(next, &drifted);
             tracker
                 .next
-                .build(next, region, params.flow.levels, tracker.flow.min_level_side());
+                .build(next, region, params.flow.levels, params.flow.min_level_side());
             tracker.reanchor(drifted)
         };
         let on = MedianFlowParams::default();
@@ -828,6 +872,27 @@ mod tests {
             close(&boxes[1][1], &BBox::new(156.0, 124.0, 24.0, 20.0), 0.3),
             "{boxes:?}"
         );
+    }
+
+    #[test]
+    fn the_thread_count_does_not_change_the_result() {
+        // A zoom and a shift, then a frame the points cannot follow: the same
+        // boxes and failure from one thread as from three.
+        let target = BBox::new(60.0, 40.0, 50.0, 40.0);
+        let frames = [
+            textured(W, H, 2.0, -1.0, 1.05),
+            textured(W, H, 4.5, -2.0, 1.1),
+            RgbImage::from_pixel(W, H, Rgb([128; 3])),
+        ];
+        let run = |threads| {
+            let mut tracker = MedianFlow::with_threads(MedianFlowParams::default(), threads);
+            assert_eq!(tracker.threads(), threads);
+            tracker.init(&textured(W, H, 0.0, 0.0, 1.0), target).unwrap();
+            frames.iter().map(|f| tracker.update(f)).collect::<Vec<_>>()
+        };
+        let one = run(1);
+        assert!(one[0].is_ok() && one[1].is_ok() && one[2].is_err(), "{one:?}");
+        assert_eq!(run(3), one);
     }
 
     #[test]

@@ -45,9 +45,11 @@ fn track_prints_the_contract_json_and_holds_a_moving_target() {
             "mean_iou",
             "scored_frames",
             "success_050",
-            "target_frames"
+            "target_frames",
+            "threads"
         ]
     );
+    assert!(json["threads"].as_u64().is_some_and(|n| n >= 1), "{json}");
     assert_eq!(
         (json["frames"].as_u64(), json["target_frames"].as_u64()),
         (Some(6), Some(6))

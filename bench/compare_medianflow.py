@@ -143,7 +143,8 @@ def main():
     if args.json:
         print(json.dumps(results))
         return
-    threads = results and next(iter(results.values()))["ours"].get("threads")
+    # `seqs` is never empty; older binaries print no thread count.
+    threads = next(iter(results.values()))["ours"].get("threads", "?")
     print(f"OpenCV {cv2.__version__}, {cv2.getNumThreads()} threads; ours: {args.bin.name} {' '.join(ours_args)}, "
           f"{threads} threads; "
           f"fps: best of {args.repeat}")

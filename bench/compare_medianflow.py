@@ -23,6 +23,7 @@ and numpy there, then re-runs itself inside it.
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 import time
@@ -101,6 +102,53 @@ def best_speed(seq, name, runs):
     return {**runs[0], "fps": max(speeds) if speeds else None}
 
 
+def sign_test(wins, losses):
+    """Two-sided exact sign test: the chance of a split at least this uneven
+    between `wins` and `losses` (ties left out) if each side were as likely."""
+    n = wins + losses
+    if n == 0:
+        return 1.0
+    k = min(wins, losses)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n
+    return min(1.0, 2 * tail)
+
+
+def summary(results):
+    """Lines comparing the two trackers over all folders: totals, IoU and
+    success over every scored frame, and how many folders each does better
+    on, with the sign test's p. One folder's clicks swing by one or two under
+    any small change, so the totals and the split say more than any row."""
+    pairs = list(results.values())
+    lines = []
+    for name in ("ours", "opencv"):
+        rows = [p[name] for p in pairs]
+        scored = sum(r["scored_frames"] for r in rows)
+
+        def weighted(key):
+            return sum((r[key] or 0.0) * r["scored_frames"] for r in rows) / scored if scored else None
+
+        ratios = [p[name]["fps"] / p["opencv"]["fps"] for p in pairs if p[name]["fps"] and p["opencv"]["fps"]]
+        lines.append(f"all {len(pairs)} folders, {name:<7}: clicks {sum(r['clicks'] for r in rows)}, "
+                     f"mean IoU {cell(weighted('mean_iou'), 3)} and success@.5 {cell(weighted('success_050'), 3)} "
+                     f"over {scored} scored frames"
+                     + (f", speed {min(ratios):.2f}-{max(ratios):.2f}x OpenCV's" if name == "ours" and ratios else ""))
+    for key, label, fewer_is_better in (("clicks", "clicks", True), ("mean_iou", "mean IoU", False),
+                                        ("success_050", "success@.5", False)):
+        better = worse = 0
+        for p in pairs:
+            ours, theirs = p["ours"][key], p["opencv"][key]
+            if ours is None or theirs is None or ours == theirs:
+                continue
+            if (ours < theirs) == fewer_is_better:
+                better += 1
+            else:
+                worse += 1
+        ties = len(pairs) - better - worse
+        lines.append(f"{label:<10}: ours better on {better}, worse on {worse}, tied on {ties} "
+                     f"(sign test p = {sign_test(better, worse):.3f})")
+    return lines
+
+
 def cell(value, digits):
     return "-" if value is None else f"{value:.{digits}f}"
 
@@ -152,13 +200,19 @@ def main():
              f"{'meanIoU':>7} {'succ@.5':>7} {'fps':>7} {'speed':>6}"
     print(header)
     print("-" * len(header))
+    names = [Path(seq).name for seq in results]
     for seq, pair in results.items():
         base = pair["opencv"]["fps"]
+        # Folders of several renders share names: tell them apart by parent.
+        label = Path(seq).name if names.count(Path(seq).name) == 1 else f"{Path(seq).parent.name}/{Path(seq).name}"
         for name, r in pair.items():
             ratio = r["fps"] / base if r["fps"] and base else None
-            print(f"{Path(seq).name[:28]:<28} {r['frames']:>6} {r['target_frames']:>7} {name:<7} {r['clicks']:>6} "
+            print(f"{label[-28:]:<28} {r['frames']:>6} {r['target_frames']:>7} {name:<7} {r['clicks']:>6} "
                   f"{r['scored_frames']:>6} {cell(r['mean_iou'], 3):>7} {cell(r['success_050'], 3):>7} "
                   f"{cell(r['fps'], 0):>7} {cell(ratio, 2):>5}x")
+    if len(results) > 1:
+        print()
+        print("\n".join(summary(results)))
 
 
 if __name__ == "__main__":

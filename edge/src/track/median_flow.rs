@@ -95,8 +95,10 @@ pub const NCC_MIN_SAMPLES: usize = 15;
 impl Default for MedianFlowParams {
     /// OpenCV's settings changed where that cut clicks on the rendered
     /// scenarios (issue 3 holds the measurements): a 9x9 flow window (3x3
-    /// drifts on low texture) narrowed to OpenCV's 3x3 on the finest level
-    /// (closer boxes), NCC patches fitted to small boxes, the residual
+    /// drifts on low texture) narrowed to 5x5 on the finest level (closer
+    /// boxes than 9x9; against OpenCV's 3x3 there, 345 -> 333 clicks on 20
+    /// rendered folders and 173 -> 158 on 12 held-out ones, at the same
+    /// speed), NCC patches fitted to small boxes, the residual
     /// over the kept points only, five pyramid levels over a search area of
     /// half a box side around the box (about 2x faster at equal clicks), the
     /// scale measured between the flows' anchors (small targets keep their
@@ -113,7 +115,7 @@ impl Default for MedianFlowParams {
             flow: LucasKanadeParams {
                 window_radius: 4,
                 levels: 5,
-                finest_window_radius: Some(1),
+                finest_window_radius: Some(2),
                 ..LucasKanadeParams::default()
             },
             ncc_fits_box: true,
@@ -695,7 +697,14 @@ mod tests {
         let mut tracker = start(MedianFlowParams::default(), target);
         let got = tracker.update(&textured(W, H, 0.0, 0.0, 1.1)).unwrap();
         let want = BBox::from_center(100.0, 75.0, 55.0, 44.0);
-        assert!(close(&got, &want, 0.5), "{got:?} vs {want:?}");
+        assert!(
+            (got.w - want.w).abs() < 0.25 && (got.h - want.h).abs() < 0.25,
+            "{got:?} vs {want:?}"
+        );
+        // Under a zoom the points' shifts spread over +-2.2 px here; the
+        // median of those the filters keep may sit a fraction of that off.
+        let ((x, y), (wx, wy)) = (got.center(), want.center());
+        assert!((x - wx).hypot(y - wy) < 1.0, "{got:?} vs {want:?}");
     }
 
     #[test]

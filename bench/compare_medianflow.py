@@ -27,6 +27,7 @@ import math
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 from benchlib import ROOT, ensure_venv, iou, read_groundtruth
@@ -127,11 +128,13 @@ def summary(results):
         def weighted(key):
             return sum((r[key] or 0.0) * r["scored_frames"] for r in rows) / scored if scored else None
 
-        ratios = [p[name]["fps"] / p["opencv"]["fps"] for p in pairs if p[name]["fps"] and p["opencv"]["fps"]]
-        lines.append(f"all {len(pairs)} folders, {name:<7}: clicks {sum(r['clicks'] for r in rows)}, "
-                     f"mean IoU {cell(weighted('mean_iou'), 3)} and success@.5 {cell(weighted('success_050'), 3)} "
-                     f"over {scored} scored frames"
-                     + (f", speed {min(ratios):.2f}-{max(ratios):.2f}x OpenCV's" if name == "ours" and ratios else ""))
+        line = (f"all {len(pairs)} folders, {name:<7}: clicks {sum(r['clicks'] for r in rows)}, "
+                f"mean IoU {cell(weighted('mean_iou'), 3)} and success@.5 {cell(weighted('success_050'), 3)} "
+                f"over {scored} scored frames")
+        ratios = [p["ours"]["fps"] / p["opencv"]["fps"] for p in pairs if p["ours"]["fps"] and p["opencv"]["fps"]]
+        if name == "ours" and ratios:
+            line += f", speed {min(ratios):.2f}-{max(ratios):.2f}x OpenCV's"
+        lines.append(line)
     for key, label, fewer_is_better in (("clicks", "clicks", True), ("mean_iou", "mean IoU", False),
                                         ("success_050", "success@.5", False)):
         better = worse = 0
@@ -200,11 +203,12 @@ def main():
              f"{'meanIoU':>7} {'succ@.5':>7} {'fps':>7} {'speed':>6}"
     print(header)
     print("-" * len(header))
-    names = [Path(seq).name for seq in results]
+    names = Counter(Path(seq).name for seq in results)
     for seq, pair in results.items():
         base = pair["opencv"]["fps"]
         # Folders of several renders share names: tell them apart by parent.
-        label = Path(seq).name if names.count(Path(seq).name) == 1 else f"{Path(seq).parent.name}/{Path(seq).name}"
+        seq = Path(seq)
+        label = seq.name if names[seq.name] == 1 else f"{seq.parent.name}/{seq.name}"
         for name, r in pair.items():
             ratio = r["fps"] / base if r["fps"] and base else None
             print(f"{label[-28:]:<28} {r['frames']:>6} {r['target_frames']:>7} {name:<7} {r['clicks']:>6} "

@@ -11,6 +11,7 @@
 //! back to frame coordinates.
 
 use image::RgbImage;
+use multiversion::multiversion;
 
 /// A rectangle of whole pixels: top-left pixel `x, y`, size `w x h`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -70,11 +71,7 @@ impl GreyImage {
         let stride = frame.width() as usize * 3;
         let rows = frame.as_raw().chunks_exact(stride).skip(region.y);
         for (out, row) in self.data.chunks_exact_mut(region.w.max(1)).zip(rows) {
-            let row = &row[region.x * 3..][..region.w * 3];
-            for (grey, rgb) in out.iter_mut().zip(row.chunks_exact(3)) {
-                let sum = 4899 * rgb[0] as u32 + 9617 * rgb[1] as u32 + 1868 * rgb[2] as u32;
-                *grey = ((sum + (1 << 13)) >> 14) as u8;
-            }
+            grey_row(&row[region.x * 3..][..region.w * 3], out);
         }
     }
 
@@ -97,17 +94,8 @@ impl GreyImage {
         let (iw, ih) = (self.width as isize, self.height as isize);
         let out = &mut out[..w * h];
         if ix >= 0 && iy >= 0 && ix + (w as isize) < iw && iy + (h as isize) < ih {
-            let (ix, iy) = (ix as usize, iy as usize);
-            for (r, out_row) in out.chunks_exact_mut(w).enumerate() {
-                let top = &self.data[(iy + r) * self.width + ix..][..w + 1];
-                let bottom = &self.data[(iy + r + 1) * self.width + ix..][..w + 1];
-                for (c, o) in out_row.iter_mut().enumerate() {
-                    *o = weights[0] * top[c] as f32
-                        + weights[1] * top[c + 1] as f32
-                        + weights[2] * bottom[c] as f32
-                        + weights[3] * bottom[c + 1] as f32;
-                }
-            }
+            let start = iy as usize * self.width + ix as usize;
+            bilinear_rows(&self.data[start..], self.width, weights, w, out);
         } else {
             for (r, out_row) in out.chunks_exact_mut(w).enumerate() {
                 let cy = iy.saturating_add(r as isize);
@@ -223,6 +211,33 @@ impl Pyramid {
     }
 }
 
+/// Bilinear samples of `data` (rows `stride` apart) with one set of
+/// `weights` for every point, `w` points per row, into `out` row by row.
+#[multiversion(targets("x86_64+avx2+fma"))]
+fn bilinear_rows(data: &[u8], stride: usize, weights: [f32; 4], w: usize, out: &mut [f32]) {
+    for (r, out_row) in out.chunks_exact_mut(w).enumerate() {
+        let top = &data[r * stride..][..w + 1];
+        let bottom = &data[(r + 1) * stride..][..w + 1];
+        for (c, o) in out_row.iter_mut().enumerate() {
+            *o = weights[0] * top[c] as f32
+                + weights[1] * top[c + 1] as f32
+                + weights[2] * bottom[c] as f32
+                + weights[3] * bottom[c + 1] as f32;
+        }
+    }
+}
+
+/// Converts a row of RGB pixels to grey (see [`GreyImage::set_from_rgb`]).
+/// Compiled for several instruction sets, the best chosen at run time: with
+/// AVX2 the compiler unpacks the interleaved channels many pixels at once.
+#[multiversion(targets("x86_64+avx2"))]
+fn grey_row(rgb: &[u8], out: &mut [u8]) {
+    for (grey, rgb) in out.iter_mut().zip(rgb.chunks_exact(3)) {
+        let sum = 4899 * rgb[0] as u32 + 9617 * rgb[1] as u32 + 1868 * rgb[2] as u32;
+        *grey = ((sum + (1 << 13)) >> 14) as u8;
+    }
+}
+
 /// Index `i` reflected into `0..n` without repeating the edge (OpenCV's
 /// `BORDER_REFLECT_101`), for `i` at most two steps outside.
 fn reflect(i: isize, n: usize) -> usize {
@@ -240,6 +255,7 @@ fn reflect(i: isize, n: usize) -> usize {
 /// Halves `src` into `dst` with the 5x5 binomial kernel `[1 4 6 4 1]^2 / 256`
 /// centred on every even pixel. `row` is scratch for one vertically filtered
 /// source row.
+#[multiversion(targets("x86_64+avx2"))]
 fn pyr_down(src: &GreyImage, dst: &mut GreyImage, row: &mut Vec<u16>) {
     let (sw, sh) = (src.width, src.height);
     dst.resize(sw.div_ceil(2), sh.div_ceil(2));

@@ -101,6 +101,9 @@ struct Tuning {
     /// sides; 0 for none.
     #[arg(long, hide = true)]
     reanchor: Option<f64>,
+    /// Pyramid levels of the second search after a failed step; 0 for none.
+    #[arg(long, hide = true)]
+    fallback_levels: Option<usize>,
 }
 
 impl Tuning {
@@ -131,6 +134,9 @@ impl Tuning {
         }
         if let Some(reach) = self.reanchor {
             p.reanchor = (reach > 0.0).then_some(reach);
+        }
+        if let Some(levels) = self.fallback_levels {
+            p.fallback_levels = (levels > 0).then_some(levels);
         }
         p
     }

@@ -88,6 +88,9 @@ pub struct LucasKanade {
     params: LucasKanadeParams,
     /// The window radius in use, at most `params.window_radius`.
     radius: usize,
+    /// The pyramid levels searched now (`params.levels` unless
+    /// [`LucasKanade::set_levels`] changed it).
+    levels: usize,
     /// The previous frame's window with a one-pixel rim for the gradients.
     rim: Vec<f32>,
     template: Vec<f32>,
@@ -109,6 +112,7 @@ impl LucasKanade {
         Self {
             params,
             radius: params.window_radius,
+            levels: params.levels,
             rim: vec![0.0; (side + 2) * (side + 2)],
             template: vec![0.0; side * side],
             grad_x: vec![0.0; side * side],
@@ -125,6 +129,11 @@ impl LucasKanade {
         self.radius = radius.clamp(1, self.params.window_radius.max(1));
     }
 
+    /// Searches up to `levels` pyramid levels (at least 1) from now on.
+    pub fn set_levels(&mut self, levels: usize) {
+        self.levels = levels.max(1);
+    }
+
     /// Follows `p` (frame sample coordinates) from `prev` into `next`,
     /// starting the search at `p` itself.
     ///
@@ -136,7 +145,6 @@ impl LucasKanade {
     pub fn track(&mut self, prev: &Pyramid, next: &Pyramid, p: Point) -> Flow {
         // Level 0 always exists once built, so at least one level runs.
         let levels = self
-            .params
             .levels
             .min(prev.levels().len())
             .min(next.levels().len())

@@ -74,6 +74,12 @@ pub struct MedianFlowParams {
     /// from, and move the box there when that match is at least
     /// [`REANCHOR_MIN_NCC`]. `None`: Median Flow alone (OpenCV).
     pub reanchor: Option<f64>,
+    /// When a step fails, search again over this many pyramid levels (more
+    /// than `flow.levels`): the reach for a sudden jump, such as a camera's
+    /// jolt, that the usual levels cannot follow, without the cost of the
+    /// extra level's search on every step. The pyramids are built with this
+    /// many levels, so the second search reuses them. `None`: one search.
+    pub fallback_levels: Option<usize>,
 }
 
 /// The default of [`MedianFlowParams::reanchor`]: one template cell.
@@ -109,7 +115,11 @@ impl Default for MedianFlowParams {
     /// sequences, +13-21 % updates per second), and a drift correction of
     /// at most a sixteenth of the box's sides per frame towards the start
     /// frame's template (208 -> 201 clicks on the same 12; reaching 0.07,
-    /// 0.15 or 0.3 of the sides: 202, 206, 212).
+    /// 0.15 or 0.3 of the sides: 202, 206, 212), and a second search over
+    /// six levels when a five-level step fails (a sudden jump that five
+    /// cannot follow: 491 -> 479 clicks on 32 rendered folders, 185 -> 179
+    /// on 12 held-out ones; with the pyramid's AVX2 code, at the same
+    /// speed).
     fn default() -> Self {
         Self {
             flow: LucasKanadeParams {
@@ -125,6 +135,7 @@ impl Default for MedianFlowParams {
             max_zoom: Some(1.5),
             ncc_min_samples: Some(NCC_MIN_SAMPLES),
             reanchor: Some(REANCHOR_REACH),
+            fallback_levels: Some(6),
             ..Self::opencv()
         }
     }
@@ -150,7 +161,14 @@ impl MedianFlowParams {
             anchored_scale: false,
             ncc_min_samples: None,
             reanchor: None,
+            fallback_levels: None,
         }
+    }
+
+    /// Levels of the pyramids built for each frame: enough for the fallback
+    /// search.
+    fn pyramid_levels(&self) -> usize {
+        self.flow.levels.max(self.fallback_levels.unwrap_or(0))
     }
 }
 
@@ -343,12 +361,14 @@ impl MedianFlow {
             return Region::whole(width, height);
         };
         let flow = &self.params.flow;
-        let scale = 1usize << flow.levels.saturating_sub(1).min(16);
-        let grow = margin * around.w.max(around.h) + (scale * (flow.window_radius + 1)) as f64;
+        let scale = |levels: usize| 1usize << levels.saturating_sub(1).min(16);
+        let grow = margin * around.w.max(around.h) + (scale(flow.levels) * (flow.window_radius + 1)) as f64;
         // A region shorter than the coarsest level needs would lose levels
         // and with them the reach for fast motion (a target entering at the
-        // frame's edge, where the region is cut).
-        let need = scale * flow.min_level_side();
+        // frame's edge, where the region is cut). The fallback search's
+        // reach is its extra level's, within a region grown for the usual
+        // one: wider would cost every step for the rare retry.
+        let need = scale(self.params.pyramid_levels()) * flow.min_level_side();
         let (x, w) = span(around.x - grow, around.right() + grow, need, width);
         let (y, h) = span(around.y - grow, around.bottom() + grow, need, height);
         Region { x, y, w, h }
@@ -420,6 +440,22 @@ impl MedianFlow {
             }
             follow_share(first);
         });
+    }
+
+    /// [`MedianFlowParams::fallback_levels`]'s second search after a failed
+    /// step, if that search is configured and succeeds.
+    fn fallback_step(&mut self, target: BBox) -> Option<BBox> {
+        let levels = self.params.fallback_levels?;
+        self.set_levels(levels);
+        let moved = self.step(target);
+        self.set_levels(self.params.flow.levels);
+        moved.ok()
+    }
+
+    fn set_levels(&mut self, levels: usize) {
+        for follower in &mut self.followers {
+            follower.flow.set_levels(levels);
+        }
     }
 
     /// One Median Flow step from `self.prev` to `self.next`: the new box.
@@ -504,7 +540,7 @@ impl Tracker for MedianFlow {
         self.target = None;
         self.check_box(&target, frame.width() as f64, frame.height() as f64)?;
         let region = self.search_region(frame, &target);
-        let (levels, min_side) = (self.params.flow.levels, self.params.flow.min_level_side());
+        let (levels, min_side) = (self.params.pyramid_levels(), self.params.flow.min_level_side());
         self.prev.build(frame, region, levels, min_side);
         if self.params.reanchor.is_some() {
             Self::sample_box(&self.prev, &target, (0, 0), &mut self.template);
@@ -521,9 +557,13 @@ impl Tracker for MedianFlow {
             return Err(TrackFailure::FrameSize { expected, got });
         }
         let region = self.search_region(frame, &target);
-        let (levels, min_side) = (self.params.flow.levels, self.params.flow.min_level_side());
+        let (levels, min_side) = (self.params.pyramid_levels(), self.params.flow.min_level_side());
         self.next.build(frame, region, levels, min_side);
-        let moved = self.step(target)?;
+        let moved = match self.step(target) {
+            Ok(moved) => moved,
+            // The first failure says why the usual search lost the target.
+            Err(failure) => self.fallback_step(target).ok_or(failure)?,
+        };
         let moved = self.reanchor(moved);
         // Only a success moves the tracker on; after a failure it still holds
         // the last good frame and box.
@@ -781,6 +821,30 @@ mod tests {
                 | TrackFailure::LeftFrame
                 | TrackFailure::Zoom { .. })
         ));
+    }
+
+    #[test]
+    fn the_fallback_search_follows_a_jump_beyond_the_usual_reach() {
+        // One level reaches a few pixels; a jump of 24-28 px scatters its
+        // points (a zoom failure), and the four-level second search follows.
+        let target = BBox::new(70.0, 50.0, 40.0, 30.0);
+        let mut params = MedianFlowParams {
+            fallback_levels: None,
+            ..MedianFlowParams::default()
+        };
+        params.flow.levels = 1;
+        for dx in [24.0, 28.0] {
+            let jumped = textured(W, H, dx, -dx / 2.0, 1.0);
+            let failure = start(params, target).update(&jumped);
+            assert!(matches!(failure, Err(TrackFailure::Zoom { .. })), "{failure:?}");
+            let with_fallback = MedianFlowParams {
+                fallback_levels: Some(4),
+                ..params
+            };
+            let got = start(with_fallback, target).update(&jumped).unwrap();
+            let want = BBox::new(target.x + dx, target.y - dx / 2.0, target.w, target.h);
+            assert!(close(&got, &want, 0.3), "{dx}: {got:?} vs {want:?}");
+        }
     }
 
     #[test]

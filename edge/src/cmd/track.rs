@@ -101,6 +101,10 @@ struct Tuning {
     /// sides; 0 for none.
     #[arg(long, hide = true)]
     reanchor: Option<f64>,
+    /// Share of each step's box content the drift correction's template
+    /// takes; 0 for the start frame's content throughout.
+    #[arg(long, hide = true)]
+    template_update: Option<f32>,
     /// Pyramid levels of the second search after a failed step; 0 for none.
     #[arg(long, hide = true)]
     fallback_levels: Option<usize>,
@@ -134,6 +138,9 @@ impl Tuning {
         }
         if let Some(reach) = self.reanchor {
             p.reanchor = (reach > 0.0).then_some(reach);
+        }
+        if let Some(share) = self.template_update {
+            p.template_update = (share > 0.0).then_some(share);
         }
         if let Some(levels) = self.fallback_levels {
             p.fallback_levels = (levels > 0).then_some(levels);

@@ -70,10 +70,17 @@ pub struct MedianFlowParams {
     pub ncc_min_samples: Option<usize>,
     /// Drift correction: after each step, search around the new box, up to
     /// this share of its sides away, for the position whose content best
-    /// matches (NCC) the box's content on the frame the tracker was started
-    /// from, and move the box there when that match is at least
-    /// [`REANCHOR_MIN_NCC`]. `None`: Median Flow alone (OpenCV).
+    /// matches (NCC) the target's template, and move the box there when
+    /// that match is at least [`REANCHOR_MIN_NCC`]. The template starts as
+    /// the box's content on the frame the tracker was started from.
+    /// `None`: Median Flow alone (OpenCV).
     pub reanchor: Option<f64>,
+    /// With [`MedianFlowParams::reanchor`]: after each step the template
+    /// takes this share of the final box's content (an exponential moving
+    /// average), so it follows the target's slowly changing look while one
+    /// frame's error cannot take it over. `None`: the start frame's content
+    /// throughout.
+    pub template_update: Option<f32>,
     /// When a step fails, search again over this many pyramid levels (more
     /// than `flow.levels`): the reach for a sudden jump, such as a camera's
     /// jolt, that the usual levels cannot follow, without the cost of the
@@ -91,6 +98,10 @@ pub const TEMPLATE_SIDE: usize = 16;
 /// The least NCC with the template at which [`MedianFlowParams::reanchor`]
 /// moves the box.
 pub const REANCHOR_MIN_NCC: f32 = 0.5;
+
+/// The default of [`MedianFlowParams::template_update`]: about the last 20
+/// frames' look.
+pub const TEMPLATE_UPDATE: f32 = 0.05;
 
 /// The smallest NCC patch side [`MedianFlowParams::ncc_fits_box`] shrinks to.
 pub const MIN_NCC_WINDOW: usize = 7;
@@ -119,7 +130,9 @@ impl Default for MedianFlowParams {
     /// six levels when a five-level step fails (a sudden jump that five
     /// cannot follow: 491 -> 479 clicks on 32 rendered folders, 185 -> 179
     /// on 12 held-out ones; with the pyramid's AVX2 code, at the same
-    /// speed).
+    /// speed), and a drift-correction template that takes a twentieth of
+    /// each step's look (479 -> 466 clicks on the 32 and 179 -> 172 on the
+    /// 12; folders below OpenCV's mean IoU 14 -> 11 and 2 -> 1).
     fn default() -> Self {
         Self {
             flow: LucasKanadeParams {
@@ -136,6 +149,7 @@ impl Default for MedianFlowParams {
             ncc_min_samples: Some(NCC_MIN_SAMPLES),
             reanchor: Some(REANCHOR_REACH),
             fallback_levels: Some(6),
+            template_update: Some(TEMPLATE_UPDATE),
             ..Self::opencv()
         }
     }
@@ -162,6 +176,7 @@ impl MedianFlowParams {
             ncc_min_samples: None,
             reanchor: None,
             fallback_levels: None,
+            template_update: None,
         }
     }
 
@@ -199,7 +214,7 @@ pub struct MedianFlow {
     kept: Vec<usize>,
     /// Values whose median is taken; reused for each median in turn.
     values: Vec<f32>,
-    /// The target's content on the start frame, and a candidate's, for
+    /// The target's template and a candidate's content, for
     /// [`MedianFlowParams::reanchor`].
     template: Vec<f32>,
     candidate: Vec<f32>,
@@ -346,6 +361,18 @@ impl MedianFlow {
             found.w,
             found.h,
         )
+    }
+
+    /// Blends `found`'s content on `self.next` into the template (see
+    /// [`MedianFlowParams::template_update`]).
+    fn update_template(&mut self, found: &BBox) {
+        let (Some(_), Some(share)) = (self.params.reanchor, self.params.template_update) else {
+            return;
+        };
+        Self::sample_box(&self.next, found, (0, 0), &mut self.candidate);
+        for (kept, new) in self.template.iter_mut().zip(&self.candidate) {
+            *kept += share * (new - *kept);
+        }
     }
 
     /// Its settings.
@@ -565,6 +592,7 @@ impl Tracker for MedianFlow {
             Err(failure) => self.fallback_step(target).ok_or(failure)?,
         };
         let moved = self.reanchor(moved);
+        self.update_template(&moved);
         // Only a success moves the tracker on; after a failure it still holds
         // the last good frame and box.
         std::mem::swap(&mut self.prev, &mut self.next);
@@ -729,6 +757,35 @@ mod tests {
         assert_eq!(corrected(off, &frame), drifted);
         let flat = RgbImage::from_pixel(W, H, Rgb([128; 3]));
         assert_eq!(corrected(on, &flat), drifted);
+    }
+
+    #[test]
+    fn the_template_takes_its_share_of_each_new_look() {
+        // Blending a flat grey look into the start template moves each
+        // sample that share of the way to grey; without updates it stays.
+        let target = BBox::new(60.0, 40.0, 48.0, 32.0);
+        let flat = RgbImage::from_pixel(W, H, Rgb([128; 3]));
+        let blended = |template_update| {
+            let params = MedianFlowParams {
+                template_update,
+                ..MedianFlowParams::default()
+            };
+            let mut tracker = start(params, target);
+            let start_template = tracker.template.clone();
+            let region = tracker.search_region(&flat, &target);
+            tracker
+                .next
+                .build(&flat, region, params.flow.levels, params.flow.min_level_side());
+            tracker.update_template(&target);
+            (start_template, tracker.template)
+        };
+        let (start_template, half) = blended(Some(0.5));
+        assert!(start_template.iter().any(|&t| (t - 128.0).abs() > 10.0));
+        for (t, h) in start_template.iter().zip(&half) {
+            assert!((h - (t + 128.0) / 2.0).abs() < 1e-3, "{t} -> {h}");
+        }
+        let (start_template, kept) = blended(None);
+        assert_eq!(kept, start_template);
     }
 
     #[test]

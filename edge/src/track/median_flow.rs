@@ -470,9 +470,13 @@ impl MedianFlow {
     }
 
     /// [`MedianFlowParams::fallback_levels`]'s second search after a failed
-    /// step, if that search is configured and succeeds.
+    /// step, if that search is configured, reaches further than the first
+    /// (otherwise it would repeat it) and succeeds.
     fn fallback_step(&mut self, target: BBox) -> Option<BBox> {
-        let levels = self.params.fallback_levels?;
+        let levels = self
+            .params
+            .fallback_levels
+            .filter(|&l| l > self.params.flow.levels)?;
         self.set_levels(levels);
         let moved = self.step(target);
         self.set_levels(self.params.flow.levels);

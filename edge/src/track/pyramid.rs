@@ -213,7 +213,7 @@ impl Pyramid {
 
 /// Bilinear samples of `data` (rows `stride` apart) with one set of
 /// `weights` for every point, `w` points per row, into `out` row by row.
-#[multiversion(targets("x86_64+avx2+fma"))]
+#[multiversion(targets("x86_64+avx2"))]
 fn bilinear_rows(data: &[u8], stride: usize, weights: [f32; 4], w: usize, out: &mut [f32]) {
     for (r, out_row) in out.chunks_exact_mut(w).enumerate() {
         let top = &data[r * stride..][..w + 1];

@@ -13,6 +13,10 @@ trackers' figures side by side. Frame decoding is outside both timings.
 With `--repeat N` each tracker replays every folder N times, the two
 alternating, and the speed is each one's best run: on a shared machine a
 single run's speed swings by up to 2x, which hides a 1.5x difference.
+With `--restart-every N` both trackers are restarted from the ground truth
+every N frames instead, and only then (`track --restart-every N`): they are
+scored on the same frames at the same track ages, so their accuracy compares
+without the fresh boxes the scripted user hands the one it restarts more.
 With `--threads N` both trackers share each update over N threads (OpenCV's
 `cv2.setNumThreads`, our `track --threads`); by default each uses its own
 default, OpenCV all cores and ours up to four.
@@ -43,8 +47,11 @@ LOST_BELOW_IOU = 0.5
 
 
 
-def replay_opencv(seq):
-    """The scripted user over OpenCV's Median Flow; returns the contract's figures."""
+def replay_opencv(seq, restart_every=None):
+    """The scripted user over OpenCV's Median Flow; returns the contract's figures.
+    With `restart_every` N, the restarts of `track --restart-every N` instead:
+    on the first target frame N frames after the last one, and only then, with
+    the target's frames after a failure scored 0."""
     import cv2
 
     frames = sorted(p for p in (seq / "img").iterdir() if p.suffix.lower() in FRAME_SUFFIXES)
@@ -52,11 +59,14 @@ def replay_opencv(seq):
     if len(frames) != len(truth):
         sys.exit(f"{seq}: {len(truth)} ground-truth lines for {len(frames)} frames")
     tracker, clicks, scores, calls, spent = None, 0, [], 0, 0.0
-    for path, box in zip(frames, truth):
-        if tracker is None and box is None:
-            continue
-        image = cv2.imread(str(path))
-        if tracker is None:
+    last_click = None
+    for i, (path, box) in enumerate(zip(frames, truth)):
+        if restart_every is None:
+            due = tracker is None
+        else:
+            due = last_click is None or i >= last_click + restart_every
+        if due and box is not None:
+            image = cv2.imread(str(path))
             began = time.perf_counter()
             # Legacy trackers cannot be initialised twice: a click makes a new one.
             tracker = cv2.legacy.TrackerMedianFlow_create()
@@ -64,18 +74,24 @@ def replay_opencv(seq):
             spent += time.perf_counter() - began
             calls += 1
             clicks += 1
-            continue
-        began = time.perf_counter()
-        ok, found = tracker.update(image)
-        spent += time.perf_counter() - began
-        calls += 1
-        held = ok
-        if box is not None:
-            score = iou(found, box) if ok else 0.0
-            scores.append(score)
-            held = ok and score >= LOST_BELOW_IOU
-        if not held:
-            tracker = None
+            last_click = i
+        elif tracker is not None:
+            image = cv2.imread(str(path))
+            began = time.perf_counter()
+            ok, found = tracker.update(image)
+            spent += time.perf_counter() - began
+            calls += 1
+            held = ok
+            if box is not None:
+                score = iou(found, box) if ok else 0.0
+                scores.append(score)
+                if restart_every is None:
+                    held = ok and score >= LOST_BELOW_IOU
+            if not held:
+                tracker = None
+        elif box is not None and last_click is not None:
+            # Only fixed restarts wait with the target in view.
+            scores.append(0.0)
     return {
         "frames": len(frames),
         "target_frames": sum(b is not None for b in truth),
@@ -169,12 +185,17 @@ def main():
                         help="replays per tracker and folder, alternating; fps is the best (default 1)")
     parser.add_argument("--threads", type=int,
                         help="threads per update for both trackers (default: each its own default)")
+    parser.add_argument("--restart-every", type=int, metavar="N",
+                        help="restart both trackers every N frames instead of after each loss "
+                             "(`track --restart-every`): both are scored on the same frames")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = parser.parse_args()
     if args.repeat < 1:
         parser.error("--repeat must be at least 1")
     if args.threads is not None and args.threads < 1:
         parser.error("--threads must be at least 1")
+    if args.restart_every is not None and args.restart_every < 1:
+        parser.error("--restart-every must be at least 1")
     if not args.no_build:
         subprocess.run(["cargo", "build", "--release", "-q", "-p", "clickbait-edge"], cwd=ROOT, check=True)
 
@@ -184,12 +205,14 @@ def main():
     if args.threads is not None:
         cv2.setNumThreads(args.threads)
         ours_args += ["--threads", str(args.threads)]
+    if args.restart_every is not None:
+        ours_args += ["--restart-every", str(args.restart_every)]
     results = {}
     for seq in args.seqs:
         runs = {"ours": [], "opencv": []}
         for _ in range(args.repeat):
             runs["ours"].append(replay_ours(args.bin, seq, ours_args))
-            runs["opencv"].append(replay_opencv(seq))
+            runs["opencv"].append(replay_opencv(seq, args.restart_every))
         results[str(seq)] = {name: best_speed(seq, name, r) for name, r in runs.items()}
     if args.json:
         print(json.dumps(results))

@@ -1,11 +1,11 @@
-//! `clickbait-edge track --seq DIR [--init gt|click|region] [--json]`: the scripted
-//! user replays a sequence folder through Median Flow.
+//! `clickbait-edge track --seq DIR [--init gt|click|region] [--restart-every N] [--json]`:
+//! the scripted user replays a sequence folder through Median Flow.
 
 use anyhow::Context;
 use clickbait_edge::detect;
 use clickbait_edge::segment::{SegmentError, DEFAULT_WEIGHTS};
 use clickbait_edge::sequence::Sequence;
-use clickbait_edge::track::{replay, MedianFlow, MedianFlowParams, Replay};
+use clickbait_edge::track::{replay_with, MedianFlow, MedianFlowParams, Replay, Restart};
 use serde_json::json;
 use std::convert::Infallible;
 use std::path::PathBuf;
@@ -47,6 +47,13 @@ pub struct Args {
     /// the same for any number); by default the cores, at most 4.
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
     threads: Option<u16>,
+    /// Instead of the scripted user's restarts after each loss, restart the
+    /// tracker every N frames (at the next target frame), and only then;
+    /// frames after a failure score 0. Every tracker is scored on the same
+    /// frames at the same track ages, so their accuracy compares without
+    /// the restarts' fresh boxes.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    restart_every: Option<u32>,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
@@ -153,8 +160,13 @@ impl Tuning {
 /// segmenter, as `args.init` says.
 fn replay_with_clicks(args: &Args, seq: &Sequence, tracker: &mut MedianFlow) -> anyhow::Result<Replay> {
     let context = || format!("replaying {}", args.seq.display());
+    let restart = args
+        .restart_every
+        .map_or(Restart::WhenLost, |n| Restart::Every(n as usize));
     match args.init {
-        Init::Gt => replay(seq, tracker, |_, truth| Ok::<_, Infallible>(truth)).with_context(context),
+        Init::Gt => {
+            replay_with(seq, tracker, restart, |_, truth| Ok::<_, Infallible>(truth)).with_context(context)
+        }
         Init::Click | Init::Region => {
             let weights = args
                 .weights
@@ -162,7 +174,7 @@ fn replay_with_clicks(args: &Args, seq: &Sequence, tracker: &mut MedianFlow) -> 
                 .unwrap_or_else(|| PathBuf::from(DEFAULT_WEIGHTS));
             let segmenter = super::segment::load(&weights, &detect::device(&args.device)?)?;
             let tight = args.init == Init::Region;
-            replay(seq, tracker, |image, truth| {
+            replay_with(seq, tracker, restart, |image, truth| {
                 let s = segmenter.box_for_click(image, truth.center())?;
                 Ok::<_, SegmentError>(if tight {
                     s.track_box(image.dimensions())

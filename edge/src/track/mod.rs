@@ -4,7 +4,8 @@
 //! - [`pyramid`]: grey conversion and the Gaussian pyramid, built once per frame;
 //! - [`lucas_kanade`]: sparse pyramidal optical flow;
 //! - [`median_flow`]: the Median Flow tracker;
-//! - [`mod@replay`]: a sequence replayed through any tracker with the paper's clicker.
+//! - [`mod@replay`]: a sequence replayed through any tracker with the paper's clicker
+//!   (or with restarts at fixed intervals, to compare trackers on the same frames).
 
 pub mod lucas_kanade;
 pub mod median_flow;
@@ -14,7 +15,7 @@ pub mod replay;
 mod test_frames;
 
 pub use median_flow::{MedianFlow, MedianFlowParams};
-pub use replay::{replay, FrameRecord, Replay, ReplayError};
+pub use replay::{replay, replay_with, FrameRecord, Replay, ReplayError, Restart};
 
 use crate::geometry::BBox;
 use image::RgbImage;

@@ -6,7 +6,8 @@
 //! ground truth (0 when the tracker fails). After a scored frame with failure
 //! or IoU < 0.5, or after a failure on a frame without the target, the next
 //! target frame gets a click, which restarts the tracker from the box the
-//! click produced. A click frame is not scored.
+//! click produced. A click frame is not scored. [`Restart::Every`] replaces
+//! these clicks with restarts at fixed intervals.
 
 use super::{TrackFailure, Tracker};
 use crate::geometry::BBox;
@@ -98,18 +99,45 @@ pub enum ReplayError<E: std::error::Error + 'static> {
     },
 }
 
-/// Replays `seq` through `tracker` with the scripted user. `click_box` turns
-/// a click frame and its ground-truth box into the box the tracker starts
-/// from (the box itself, or a segmenter's answer to a click at its centre).
+/// When the scripted user restarts the tracker.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Restart {
+    /// The contract's user: on the next target frame after a loss (a
+    /// failure, or a scored IoU under [`LOST_BELOW_IOU`]).
+    WhenLost,
+    /// On the first target frame at least this many frames after the last
+    /// restart, and never otherwise; a frame the target is in after a
+    /// failure scores 0. Every tracker is then scored on the same frames at
+    /// the same ages, so their accuracy can be compared without the one
+    /// restarted more often getting more fresh boxes (as in OTB's TRE).
+    Every(usize),
+}
+
+/// Replays `seq` through `tracker` with the contract's scripted user (see
+/// [`replay_with`]).
 pub fn replay<T: Tracker + ?Sized, E: std::error::Error + 'static>(
     seq: &Sequence,
     tracker: &mut T,
+    click_box: impl FnMut(&RgbImage, BBox) -> Result<BBox, E>,
+) -> Result<Replay, ReplayError<E>> {
+    replay_with(seq, tracker, Restart::WhenLost, click_box)
+}
+
+/// Replays `seq` through `tracker`, restarting it as `restart` says.
+/// `click_box` turns a click frame and its ground-truth box into the box
+/// the tracker starts from (the box itself, or a segmenter's answer to a
+/// click at its centre).
+pub fn replay_with<T: Tracker + ?Sized, E: std::error::Error + 'static>(
+    seq: &Sequence,
+    tracker: &mut T,
+    restart: Restart,
     mut click_box: impl FnMut(&RgbImage, BBox) -> Result<BBox, E>,
 ) -> Result<Replay, ReplayError<E>> {
     let mut records = Vec::with_capacity(seq.len());
     let mut tracker_calls = 0;
     let mut tracker_time = Duration::ZERO;
     let mut tracking = false;
+    let mut last_click = None;
     for (frame, &truth) in seq.groundtruth().iter().enumerate() {
         let mut record = FrameRecord {
             frame,
@@ -117,9 +145,12 @@ pub fn replay<T: Tracker + ?Sized, E: std::error::Error + 'static>(
             tracker: None,
             iou: None,
         };
-        match (tracking, truth) {
-            (false, None) => {}
-            (false, Some(truth)) => {
+        let due = match restart {
+            Restart::WhenLost => !tracking,
+            Restart::Every(n) => last_click.is_none_or(|clicked| frame >= clicked + n),
+        };
+        match truth {
+            Some(truth) if due => {
                 let image = seq.frame(frame)?;
                 let start =
                     click_box(&image, truth).map_err(|source| ReplayError::Click { frame, source })?;
@@ -128,10 +159,11 @@ pub fn replay<T: Tracker + ?Sized, E: std::error::Error + 'static>(
                 tracker_time += began.elapsed();
                 tracker_calls += 1;
                 tracking = result.is_ok();
+                last_click = Some(frame);
                 record.clicked = true;
                 record.tracker = Some(result.map(|()| start));
             }
-            (true, truth) => {
+            _ if tracking => {
                 let image = seq.frame(frame)?;
                 let began = Instant::now();
                 let result = tracker.update(&image);
@@ -140,11 +172,16 @@ pub fn replay<T: Tracker + ?Sized, E: std::error::Error + 'static>(
                 tracking = result.is_ok();
                 if let Some(truth) = truth {
                     let iou = result.as_ref().map_or(0.0, |b| b.iou(&truth));
-                    tracking &= iou >= LOST_BELOW_IOU;
+                    if restart == Restart::WhenLost {
+                        tracking &= iou >= LOST_BELOW_IOU;
+                    }
                     record.iou = Some(iou);
                 }
                 record.tracker = Some(result);
             }
+            // Only `Restart::Every` waits with the target in view.
+            Some(_) if last_click.is_some() => record.iou = Some(0.0),
+            _ => {}
         }
         records.push(record);
     }
@@ -176,6 +213,67 @@ mod tests {
         }
     }
 
+    /// A folder of blank frames with ground truth `gt`, and the temporary
+    /// directory that holds it.
+    fn blank_sequence(gt: &[Option<BBox>]) -> (tempfile::TempDir, Sequence) {
+        let tmp = tempfile::tempdir().unwrap();
+        let writer = SequenceWriter::create(tmp.path(), gt.len()).unwrap();
+        for i in 0..gt.len() {
+            writer.write_frame(i, &RgbImage::new(64, 64)).unwrap();
+        }
+        writer.finish(gt, None).unwrap();
+        let seq = Sequence::open(tmp.path()).unwrap();
+        (tmp, seq)
+    }
+
+    /// The clicked frames and the scored frames with their IoUs.
+    fn clicks_and_scores(run: &Replay) -> (Vec<usize>, Vec<(usize, f64)>) {
+        let clicked = run
+            .records
+            .iter()
+            .filter(|r| r.clicked)
+            .map(|r| r.frame)
+            .collect();
+        let scored = run
+            .records
+            .iter()
+            .filter_map(|r| Some((r.frame, r.iou?)))
+            .collect();
+        (clicked, scored)
+    }
+
+    #[test]
+    fn restarts_at_fixed_intervals_score_every_frame_after_the_first_click() {
+        let truth = BBox::new(10.0, 10.0, 10.0, 10.0);
+        let off = BBox::new(40.0, 40.0, 10.0, 10.0);
+        // Every 3 frames: 1 click, 2 off (IoU 0, kept on, unlike the
+        // contract's user), 3 held, 4 click, 5 absent + failure, 6 lost
+        // (scored 0, no click before its time), 7 click, 8 and 9 held.
+        let mut gt = vec![Some(truth); 10];
+        gt[0] = None;
+        gt[5] = None;
+        let (_tmp, seq) = blank_sequence(&gt);
+        let script = vec![
+            Ok(off),
+            Ok(truth),
+            Err(TrackFailure::NoPoints),
+            Ok(truth),
+            Ok(truth),
+        ];
+        let run = replay_with(
+            &seq,
+            &mut Scripted(script.into_iter()),
+            Restart::Every(3),
+            |_, b| Ok::<_, Infallible>(b),
+        )
+        .unwrap();
+        let (clicked, scored) = clicks_and_scores(&run);
+        assert_eq!(clicked, [1, 4, 7]);
+        assert_eq!(scored, [(2, 0.0), (3, 1.0), (6, 0.0), (8, 1.0), (9, 1.0)]);
+        assert_eq!(run.mean_iou(), Some(0.6));
+        assert_eq!(run.tracker_calls, 3 + 5);
+    }
+
     #[test]
     fn clicks_follow_the_contract() {
         let truth = BBox::new(10.0, 10.0, 10.0, 10.0);
@@ -195,13 +293,7 @@ mod tests {
         .into_iter()
         .chain([Some(truth), None, Some(truth)])
         .collect::<Vec<_>>();
-        let tmp = tempfile::tempdir().unwrap();
-        let writer = SequenceWriter::create(tmp.path(), gt.len()).unwrap();
-        for i in 0..gt.len() {
-            writer.write_frame(i, &RgbImage::new(64, 64)).unwrap();
-        }
-        writer.finish(&gt, None).unwrap();
-        let seq = Sequence::open(tmp.path()).unwrap();
+        let (_tmp, seq) = blank_sequence(&gt);
         let script = vec![
             Ok(truth),
             Ok(off),
@@ -215,18 +307,8 @@ mod tests {
             Ok::<_, Infallible>(b)
         })
         .unwrap();
-        let clicked: Vec<usize> = run
-            .records
-            .iter()
-            .filter(|r| r.clicked)
-            .map(|r| r.frame)
-            .collect();
+        let (clicked, scored) = clicks_and_scores(&run);
         assert_eq!(clicked, [1, 4, 6, 8]);
-        let scored: Vec<(usize, f64)> = run
-            .records
-            .iter()
-            .filter_map(|r| Some((r.frame, r.iou?)))
-            .collect();
         assert_eq!(scored, [(2, 1.0), (3, 0.0), (7, 0.0), (10, 1.0)]);
         assert_eq!((run.clicks(), run.scored_frames(), run.target_frames), (4, 4, 8));
         assert_eq!(run.mean_iou(), Some(0.5));
@@ -237,13 +319,7 @@ mod tests {
     #[test]
     fn a_failed_click_names_its_frame() {
         let truth = BBox::new(10.0, 10.0, 10.0, 10.0);
-        let tmp = tempfile::tempdir().unwrap();
-        let writer = SequenceWriter::create(tmp.path(), 3).unwrap();
-        for i in 0..3 {
-            writer.write_frame(i, &RgbImage::new(64, 64)).unwrap();
-        }
-        writer.finish(&[None, Some(truth), Some(truth)], None).unwrap();
-        let seq = Sequence::open(tmp.path()).unwrap();
+        let (_tmp, seq) = blank_sequence(&[None, Some(truth), Some(truth)]);
         let failed = replay(&seq, &mut Scripted(Vec::new().into_iter()), |_, _| {
             Err(std::fmt::Error)
         });

@@ -87,9 +87,6 @@ struct Tuning {
     /// Fit the flow window to the box.
     #[arg(long, hide = true)]
     window_fits_box: Option<bool>,
-    /// Measure the residual over the kept points only.
-    #[arg(long, hide = true)]
-    residual_of_kept: Option<bool>,
     /// Fail when the median forward-backward error exceeds this (pixels).
     #[arg(long, hide = true)]
     max_fb_median: Option<f32>,
@@ -134,7 +131,6 @@ impl Tuning {
         }
         p.ncc_fits_box = self.ncc_fits_box.unwrap_or(p.ncc_fits_box);
         p.window_fits_box = self.window_fits_box.unwrap_or(p.window_fits_box);
-        p.residual_of_kept = self.residual_of_kept.unwrap_or(p.residual_of_kept);
         p.max_fb_median = self.max_fb_median.or(p.max_fb_median);
         p.anchored_scale = self.anchored_scale.unwrap_or(p.anchored_scale);
         if let Some(zoom) = self.max_zoom {

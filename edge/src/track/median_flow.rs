@@ -32,10 +32,6 @@ pub struct MedianFlowParams {
     pub min_side: f64,
     /// Failure when less than this share of the box's area is in the frame.
     pub min_inside: f64,
-    /// Measure the residual over the points that passed the filters rather
-    /// than over every point Lucas-Kanade found (OpenCV): points in flat
-    /// areas wander without the target being lost.
-    pub residual_of_kept: bool,
     /// Shrink the NCC patches to the box's shorter side (at least
     /// [`MIN_NCC_WINDOW`]), so a small target's patches hold the target
     /// rather than the background around it.
@@ -115,8 +111,7 @@ impl Default for MedianFlowParams {
     /// drifts on low texture) narrowed to 5x5 on the finest level (closer
     /// boxes than 9x9; against OpenCV's 3x3 there, 345 -> 333 clicks on 20
     /// rendered folders and 173 -> 158 on 12 held-out ones, at the same
-    /// speed), NCC patches fitted to small boxes, the residual
-    /// over the kept points only, five pyramid levels over a search area of
+    /// speed), NCC patches fitted to small boxes, five pyramid levels over a search area of
     /// half a box side around the box (about 2x faster at equal clicks), the
     /// scale measured between the flows' anchors (small targets keep their
     /// size through zooms), a failure where the box's size changes more
@@ -142,7 +137,6 @@ impl Default for MedianFlowParams {
                 ..LucasKanadeParams::default()
             },
             ncc_fits_box: true,
-            residual_of_kept: true,
             search_margin: Some(0.5),
             anchored_scale: true,
             max_zoom: Some(1.5),
@@ -166,7 +160,6 @@ impl MedianFlowParams {
             max_residual: 10.0,
             min_side: 2.0,
             min_inside: 0.5,
-            residual_of_kept: false,
             ncc_fits_box: false,
             window_fits_box: false,
             max_fb_median: None,
@@ -509,19 +502,14 @@ impl MedianFlow {
         self.follow_points(self.ncc_patch(ncc_side));
 
         let (points, values) = (&self.points, &mut self.values);
-        let fb_median = median_of(values, points.iter().map(|p| p.fb_error));
+        let fb_median = keep_consistent(points, values, &mut self.kept);
         if let Some(limit) = self.params.max_fb_median {
             if fb_median.is_nan() || fb_median > limit {
                 return Err(TrackFailure::Unreliable { fb_median });
             }
         }
-        let ncc_median = median_of(values, points.iter().map(|p| p.ncc));
-        let kept = &mut self.kept;
-        kept.clear();
-        kept.extend(
-            (0..points.len()).filter(|&i| points[i].fb_error <= fb_median && points[i].ncc >= ncc_median),
-        );
-        if kept.is_empty() || !points.iter().any(|p| p.found_forward) {
+        let kept = &self.kept;
+        if kept.is_empty() {
             return Err(TrackFailure::NoPoints);
         }
 
@@ -541,14 +529,10 @@ impl MedianFlow {
             }
         }
 
-        // Points that disagree with the box's motion: the target is not
+        // Kept points that disagree with the box's motion: the target is not
         // moving as one rigid patch any more.
         let residual_of = |p: &Tracked| (moved(p).x - shift.x).hypot(moved(p).y - shift.y);
-        let residual = if self.params.residual_of_kept {
-            median_of(values, kept.iter().map(|&i| residual_of(&points[i])))
-        } else {
-            median_of(values, points.iter().filter(|p| p.found_forward).map(residual_of))
-        };
+        let residual = median_of(values, kept.iter().map(|&i| residual_of(&points[i])));
         if residual > self.params.max_residual {
             return Err(TrackFailure::Residual { median_px: residual });
         }
@@ -603,6 +587,23 @@ impl Tracker for MedianFlow {
         self.target = Some(moved);
         Ok(moved)
     }
+}
+
+/// Keeps, into `kept`, the points Lucas-Kanade found whose forward-backward
+/// error is at most the found points' median and whose NCC is at least
+/// theirs. As in OpenCV, the points it did not find (flat windows, flows out
+/// of the frame) take no part in either median. Returns the median
+/// forward-backward error (NaN when no point was found).
+fn keep_consistent(points: &[Tracked], values: &mut Vec<f32>, kept: &mut Vec<usize>) -> f32 {
+    let found = || points.iter().filter(|p| p.found_forward);
+    let fb_median = median_of(values, found().map(|p| p.fb_error));
+    let ncc_median = median_of(values, found().map(|p| p.ncc));
+    kept.clear();
+    kept.extend((0..points.len()).filter(|&i| {
+        let p = &points[i];
+        p.found_forward && p.fb_error <= fb_median && p.ncc >= ncc_median
+    }));
+    fb_median
 }
 
 /// The interval `lo..hi` in whole pixels, widened to at least `need` (where
@@ -910,25 +911,22 @@ mod tests {
 
     #[test]
     fn residual_threshold_decides_failure() {
-        // Half the box stays, half moves by 20 px: the median residual over
-        // all points (OpenCV's rule) is about 10 px, above a 5 px threshold
+        // A 1.25x zoom about the box's centre moves each point away from the
+        // median (nearly zero) shift by a quarter of its distance from the
+        // centre: a median residual of a few pixels, above a 2 px threshold
         // and below a 30 px one.
-        let target = BBox::new(60.0, 40.0, 80.0, 60.0);
-        let still = textured(W, H, 0.0, 0.0, 1.0);
-        let moved = textured(W, H, 0.0, 20.0, 1.0);
-        let split = RgbImage::from_fn(W, H, |x, y| {
-            *if x < 100 { &still } else { &moved }.get_pixel(x, y)
-        });
+        let target = BBox::from_center(W as f64 / 2.0, H as f64 / 2.0, 80.0, 60.0);
+        let zoomed = textured(W, H, 0.0, 0.0, 1.25);
         let with_limit = |max_residual| MedianFlowParams {
             max_residual,
             ..MedianFlowParams::opencv()
         };
-        let strict = start(with_limit(5.0), target).update(&split);
+        let strict = start(with_limit(2.0), target).update(&zoomed);
         assert!(
-            matches!(strict, Err(TrackFailure::Residual { median_px }) if median_px > 5.0),
+            matches!(strict, Err(TrackFailure::Residual { median_px }) if median_px > 2.0),
             "{strict:?}"
         );
-        assert!(start(with_limit(30.0), target).update(&split).is_ok());
+        assert!(start(with_limit(30.0), target).update(&zoomed).is_ok());
     }
 
     #[test]
@@ -1027,6 +1025,32 @@ mod tests {
         let one = run(1);
         assert!(one[0].is_ok() && one[1].is_ok() && one[2].is_err(), "{one:?}");
         assert_eq!(run(3), one);
+    }
+
+    #[test]
+    fn points_flow_did_not_find_take_no_part_in_the_filters() {
+        // Three found points and two unfound ones with a perfect score: the
+        // medians are the found points' (FB 0.5, NCC 0.8), so the unfound
+        // ones would otherwise pull the FB median down to 0.1.
+        let point = |found_forward, fb_error, ncc| Tracked {
+            found_forward,
+            fb_error,
+            ncc,
+            ..Tracked::default()
+        };
+        let points = [
+            point(true, 0.1, 0.9),
+            point(false, 0.0, 1.0),
+            point(true, 0.5, 0.8),
+            point(false, 0.0, 1.0),
+            point(true, 0.9, 0.7),
+        ];
+        let (mut values, mut kept) = (Vec::new(), Vec::new());
+        assert_eq!(keep_consistent(&points, &mut values, &mut kept), 0.5);
+        assert_eq!(kept, [0, 2]);
+        let unfound = [point(false, 0.0, 1.0)];
+        assert!(keep_consistent(&unfound, &mut values, &mut kept).is_nan());
+        assert!(kept.is_empty());
     }
 
     #[test]

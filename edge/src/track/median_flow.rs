@@ -111,10 +111,10 @@ impl Default for MedianFlowParams {
     /// drifts on low texture) narrowed to 5x5 on the finest level (closer
     /// boxes than 9x9; against OpenCV's 3x3 there, 345 -> 333 clicks on 20
     /// rendered folders and 173 -> 158 on 12 held-out ones, at the same
-    /// speed), NCC patches fitted to small boxes, five pyramid levels over a search area of
-    /// half a box side around the box (about 2x faster at equal clicks), the
-    /// scale measured between the flows' anchors (small targets keep their
-    /// size through zooms), a failure where the box's size changes more
+    /// speed), NCC patches fitted to small boxes, five pyramid levels over a
+    /// search area of half a box side around the box (about 2x faster at
+    /// equal clicks), the scale measured between the flows' anchors (small
+    /// targets keep their size through zooms), a failure where the box's size changes more
     /// than 1.5x in one frame (no click saved, but no absurd box handed to
     /// training: 12 on the four rendered phases), and 30 px NCC patches
     /// compared at half resolution (213 -> 208 clicks on 12 rendered

@@ -114,9 +114,10 @@ impl Default for MedianFlowParams {
     /// speed), NCC patches fitted to small boxes, five pyramid levels over a
     /// search area of half a box side around the box (about 2x faster at
     /// equal clicks), the scale measured between the flows' anchors (small
-    /// targets keep their size through zooms), a failure where the box's size changes more
-    /// than 1.5x in one frame (no click saved, but no absurd box handed to
-    /// training: 12 on the four rendered phases), and 30 px NCC patches
+    /// targets keep their size through zooms), a failure where the box's
+    /// size changes more than 1.5x in one frame (no click saved, but no
+    /// absurd box handed to training: 12 on the four rendered phases), and
+    /// 30 px NCC patches
     /// compared at half resolution (213 -> 208 clicks on 12 rendered
     /// sequences, +13-21 % updates per second), and a drift correction of
     /// at most a sixteenth of the box's sides per frame towards the start

@@ -154,10 +154,9 @@ pub fn replay_with<T: Tracker + ?Sized, E: std::error::Error + 'static>(
                 let image = seq.frame(frame)?;
                 let start =
                     click_box(&image, truth).map_err(|source| ReplayError::Click { frame, source })?;
-                let began = Instant::now();
-                let result = tracker.init(&image, start);
-                tracker_time += began.elapsed();
-                tracker_calls += 1;
+                let result = timed(&mut tracker_calls, &mut tracker_time, || {
+                    tracker.init(&image, start)
+                });
                 tracking = result.is_ok();
                 last_click = Some(frame);
                 record.clicked = true;
@@ -165,10 +164,7 @@ pub fn replay_with<T: Tracker + ?Sized, E: std::error::Error + 'static>(
             }
             _ if tracking => {
                 let image = seq.frame(frame)?;
-                let began = Instant::now();
-                let result = tracker.update(&image);
-                tracker_time += began.elapsed();
-                tracker_calls += 1;
+                let result = timed(&mut tracker_calls, &mut tracker_time, || tracker.update(&image));
                 tracking = result.is_ok();
                 if let Some(truth) = truth {
                     let iou = result.as_ref().map_or(0.0, |b| b.iou(&truth));
@@ -192,6 +188,15 @@ pub fn replay_with<T: Tracker + ?Sized, E: std::error::Error + 'static>(
         tracker_calls,
         tracker_time,
     })
+}
+
+/// Runs one tracker `call`, counting it and adding its time to `time`.
+fn timed<R>(calls: &mut usize, time: &mut Duration, call: impl FnOnce() -> R) -> R {
+    let began = Instant::now();
+    let result = call();
+    *time += began.elapsed();
+    *calls += 1;
+    result
 }
 
 #[cfg(test)]

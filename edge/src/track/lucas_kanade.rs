@@ -29,7 +29,8 @@ impl Point {
 pub struct Flow {
     /// The point's position in the next frame.
     pub to: Point,
-    /// Whether the window was textured enough and `to` lies in the frame.
+    /// Whether the window was textured enough, the search never left the
+    /// finest level's image, and `to` lies in the frame.
     pub found: bool,
     /// Where the point's flow belongs (the point itself when its window was
     /// flat; see [`LucasKanade::track`]).
@@ -169,11 +170,11 @@ impl LucasKanade {
             }
             let scale = (1u32 << level) as f32;
             let at = Point::new((p.x - prev_x) / scale, (p.y - prev_y) / scale);
-            let textured = self.refine(prev, next, level, at, &mut guess);
+            let refined = self.refine(prev, next, level, at, &mut guess);
             self.radius = radius;
             if level == 0 {
-                flow.found = textured;
-                if textured {
+                flow.found = refined == Refined::Matched;
+                if flow.found {
                     flow.anchor = Point::new(p.x + self.lean.x, p.y + self.lean.y);
                 }
             } else {
@@ -190,9 +191,17 @@ impl LucasKanade {
     }
 
     /// Gauss-Newton iterations at one level: moves `guess` (in `next`) so its
-    /// window matches the window around `at` (in `prev`). Returns false, and
-    /// leaves `guess` alone, when the window is too flat to solve.
-    fn refine(&mut self, prev: &Pyramid, next: &Pyramid, level: usize, at: Point, guess: &mut Point) -> bool {
+    /// window matches the window around `at` (in `prev`). Leaves `guess`
+    /// alone when the window is too flat to solve, and where it was when its
+    /// window left the level's image.
+    fn refine(
+        &mut self,
+        prev: &Pyramid,
+        next: &Pyramid,
+        level: usize,
+        at: Point,
+        guess: &mut Point,
+    ) -> Refined {
         let r = self.radius as f32;
         let side = 2 * self.radius + 1;
         let wide = side + 2;
@@ -231,13 +240,22 @@ impl LucasKanade {
         let det = gxx * gyy - gxy * gxy;
         // NaN (a window sampled from non-finite coordinates) counts as flat.
         if min_eig.is_nan() || min_eig < self.params.min_eigenvalue || det <= f32::EPSILON {
-            return false;
+            return Refined::Flat;
         }
         // Under a flow u0 + s (x - centre), the solution is u0 + s * lean.
         self.lean = Point::new((gyy * mx - gxy * my) / det, (gxx * my - gxy * mx) / det);
         let mut last_step = Point::default();
         let target = &next.levels()[level];
+        let (width, height) = (target.width() as f32, target.height() as f32);
         for iteration in 0..self.params.max_iterations {
+            // A window wholly past the image's edge sees only the replicated
+            // border, which can pull it anywhere. As in OpenCV, the search
+            // stops there, and on the finest level the point is lost.
+            let (left, top) = ((guess.x - r).floor(), (guess.y - r).floor());
+            let reach = side as f32;
+            if left < -reach || top < -reach || left >= width || top >= height {
+                return Refined::Left;
+            }
             target.sample_grid(guess.x - r, guess.y - r, side, side, &mut self.warped);
             for (w, t) in self.warped[..n].iter_mut().zip(&self.template[..n]) {
                 *w = t - *w;
@@ -248,7 +266,7 @@ impl LucasKanade {
             );
             let step = Point::new((gyy * bx - gxy * by) / det, (gxx * by - gxy * bx) / det);
             if !(step.x.is_finite() && step.y.is_finite()) {
-                return false;
+                return Refined::Flat;
             }
             // Two opposite steps in a row: the search oscillates around the
             // optimum, which lies half-way.
@@ -264,8 +282,19 @@ impl LucasKanade {
             }
             last_step = step;
         }
-        true
+        Refined::Matched
     }
+}
+
+/// How [`LucasKanade::refine`] ended on one level.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Refined {
+    /// The windows matched, or the search ran out of iterations.
+    Matched,
+    /// The window had too little texture to solve.
+    Flat,
+    /// The search window left the image.
+    Left,
 }
 
 /// The column and row offsets from the centre of each pixel of a window of
@@ -354,6 +383,30 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn a_search_that_leaves_the_image_is_lost() {
+        let frame = textured(160, 120, 0.0, 0.0, 1.0);
+        let prev = pyramid(&frame);
+        // The next pyramid covers only the frame's left quarter, so the
+        // point's window lies wholly past its right edge. Searching on, the
+        // replicated border pulled this point to x = 87, inside the frame.
+        let mut next = Pyramid::default();
+        let quarter = Region {
+            x: 0,
+            y: 0,
+            w: 40,
+            h: 120,
+        };
+        next.build(&frame, quarter, 1, 5);
+        let mut lk = LucasKanade::new(LucasKanadeParams {
+            window_radius: 4,
+            levels: 1,
+            ..Default::default()
+        });
+        let flow = lk.track(&prev, &next, Point::new(100.0, 60.0));
+        assert!(!flow.found, "{flow:?}");
     }
 
     #[test]

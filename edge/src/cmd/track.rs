@@ -112,6 +112,10 @@ struct Tuning {
     /// Pyramid levels of the second search after a failed step; 0 for none.
     #[arg(long, hide = true)]
     fallback_levels: Option<usize>,
+    /// Half side of the flow windows of the last search after a failed
+    /// step; 0 for none.
+    #[arg(long, hide = true)]
+    fallback_window_radius: Option<usize>,
 }
 
 impl Tuning {
@@ -147,6 +151,9 @@ impl Tuning {
         }
         if let Some(levels) = self.fallback_levels {
             p.fallback_levels = (levels > 0).then_some(levels);
+        }
+        if let Some(radius) = self.fallback_window_radius {
+            p.fallback_window_radius = (radius > 0).then_some(radius);
         }
         p
     }

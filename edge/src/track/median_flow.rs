@@ -83,6 +83,12 @@ pub struct MedianFlowParams {
     /// extra level's search on every step. The pyramids are built with this
     /// many levels, so the second search reuses them. `None`: one search.
     pub fallback_levels: Option<usize>,
+    /// When the searches above fail, search once more over as many levels
+    /// with windows of this half side on every level (1: OpenCV's 3x3).
+    /// Narrow windows still find a few points where the wide ones all run
+    /// off, such as a target at the frame's edge when the camera jumps.
+    /// `None`: no such search.
+    pub fallback_window_radius: Option<usize>,
 }
 
 /// The default of [`MedianFlowParams::reanchor`]: one template cell.
@@ -128,7 +134,9 @@ impl Default for MedianFlowParams {
     /// on 12 held-out ones; with the pyramid's AVX2 code, at the same
     /// speed), and a drift-correction template that takes a twentieth of
     /// each step's look (479 -> 466 clicks on the 32 and 179 -> 172 on the
-    /// 12; folders below OpenCV's mean IoU 14 -> 11 and 2 -> 1).
+    /// 12; folders below OpenCV's mean IoU 14 -> 11 and 2 -> 1), and a
+    /// last search with OpenCV's 3x3 windows when both fail (739 -> 735
+    /// clicks on 52 rendered folders, one fewer on four, more on none).
     fn default() -> Self {
         Self {
             flow: LucasKanadeParams {
@@ -144,6 +152,7 @@ impl Default for MedianFlowParams {
             ncc_min_samples: Some(NCC_MIN_SAMPLES),
             reanchor: Some(REANCHOR_REACH),
             fallback_levels: Some(6),
+            fallback_window_radius: Some(1),
             template_update: Some(TEMPLATE_UPDATE),
             ..Self::opencv()
         }
@@ -170,6 +179,7 @@ impl MedianFlowParams {
             ncc_min_samples: None,
             reanchor: None,
             fallback_levels: None,
+            fallback_window_radius: None,
             template_update: None,
         }
     }
@@ -463,18 +473,25 @@ impl MedianFlow {
         });
     }
 
-    /// [`MedianFlowParams::fallback_levels`]'s second search after a failed
-    /// step, if that search is configured, reaches further than the first
-    /// (otherwise it would repeat it) and succeeds.
+    /// The searches after a failed step: over
+    /// [`MedianFlowParams::fallback_levels`] if that reaches further than
+    /// the first search (otherwise it would repeat it), then, if that fails
+    /// too, with [`MedianFlowParams::fallback_window_radius`]'s windows if
+    /// they are narrower. The first that succeeds.
     fn fallback_step(&mut self, target: BBox) -> Option<BBox> {
-        let levels = self
+        let flow = self.params.flow;
+        let levels = self.params.fallback_levels.filter(|&l| l > flow.levels);
+        let narrow = self
             .params
-            .fallback_levels
-            .filter(|&l| l > self.params.flow.levels)?;
-        self.set_levels(levels);
-        let moved = self.step(target);
-        self.set_levels(self.params.flow.levels);
-        moved.ok()
+            .fallback_window_radius
+            .filter(|&r| r < flow.window_radius);
+        self.set_levels(levels.unwrap_or(flow.levels));
+        let mut moved = levels.and_then(|_| self.step(target, None).ok());
+        if moved.is_none() && narrow.is_some() {
+            moved = self.step(target, narrow).ok();
+        }
+        self.set_levels(flow.levels);
+        moved
     }
 
     fn set_levels(&mut self, levels: usize) {
@@ -484,9 +501,13 @@ impl MedianFlow {
     }
 
     /// One Median Flow step from `self.prev` to `self.next`: the new box.
-    fn step(&mut self, target: BBox) -> Result<BBox, TrackFailure> {
+    /// `window`: the flow windows' half side on every level, instead of the
+    /// configured ones.
+    fn step(&mut self, target: BBox, window: Option<usize>) -> Result<BBox, TrackFailure> {
         self.lay_grid(&target);
-        let radius = if self.params.window_fits_box {
+        let radius = if let Some(radius) = window {
+            radius
+        } else if self.params.window_fits_box {
             (target.w.min(target.h) / 4.0) as usize
         } else {
             self.params.flow.window_radius
@@ -575,7 +596,7 @@ impl Tracker for MedianFlow {
         let region = self.search_region(frame, &target);
         let (levels, min_side) = (self.params.pyramid_levels(), self.params.flow.min_level_side());
         self.next.build(frame, region, levels, min_side);
-        let moved = match self.step(target) {
+        let moved = match self.step(target, None) {
             Ok(moved) => moved,
             // The first failure says why the usual search lost the target.
             Err(failure) => self.fallback_step(target).ok_or(failure)?,

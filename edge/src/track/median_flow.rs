@@ -719,7 +719,7 @@ fn ncc(a: &[f32], b: &[f32]) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::track::test_frames::{textured, textured_disc};
+    use crate::track::test_frames::{patch_by_edge, textured, textured_disc};
     use image::Rgb;
 
     const W: u32 = 200;
@@ -930,6 +930,34 @@ mod tests {
             let got = start(with_fallback, target).update(&jumped).unwrap();
             let want = BBox::new(target.x + dx, target.y - dx / 2.0, target.w, target.h);
             assert!(close(&got, &want, 0.3), "{dx}: {got:?} vs {want:?}");
+        }
+    }
+
+    #[test]
+    fn narrow_windows_follow_a_jump_the_wide_ones_lose() {
+        // A textured target at the frame's right edge, on a scene of two
+        // flat tones, and the camera jumps: the 9x9 windows' searches
+        // scatter (a zoom failure on five and six levels), the 3x3 windows
+        // find the jump.
+        let patch = [170.0, 60.0, 30.0, 14.0];
+        let target = BBox::new(patch[0], patch[1], patch[2], patch[3]);
+        let wide_only = MedianFlowParams {
+            fallback_window_radius: None,
+            ..MedianFlowParams::default()
+        };
+        for k in [10.0, 40.0] {
+            let run = |params| {
+                let mut tracker = MedianFlow::new(params);
+                tracker
+                    .init(&patch_by_edge(W, H, patch, 230.0, 0.0, 0.0), target)
+                    .unwrap();
+                tracker.update(&patch_by_edge(W, H, patch, 230.0, -k, k / 2.0))
+            };
+            let lost = run(wide_only);
+            assert!(matches!(lost, Err(TrackFailure::Zoom { .. })), "{k}: {lost:?}");
+            let got = run(MedianFlowParams::default()).unwrap();
+            let want = BBox::new(target.x - k, target.y + k / 2.0, target.w, target.h);
+            assert!(close(&got, &want, 1.0), "{k}: {got:?} vs {want:?}");
         }
     }
 

@@ -49,3 +49,20 @@ pub fn textured_disc(w: u32, h: u32, radius: f64, scale: f64) -> RgbImage {
         Rgb([if inside { texture(u + cx, v + cy) } else { 128 }; 3])
     })
 }
+
+/// A `w x h` frame of two flat tones split by a soft diagonal edge (where
+/// `u + 0.6 v = edge`) with a patch of the texture in `patch` (`x, y, w, h`),
+/// the whole moved by `(dx, dy)`: a camera's jump over a scene with little
+/// texture but the target's.
+pub fn patch_by_edge(w: u32, h: u32, patch: [f64; 4], edge: f64, dx: f64, dy: f64) -> RgbImage {
+    let [px, py, pw, ph] = patch;
+    RgbImage::from_fn(w, h, |x, y| {
+        let (u, v) = (x as f64 + 0.5 - dx, y as f64 + 0.5 - dy);
+        let grey = if (px..px + pw).contains(&u) && (py..py + ph).contains(&v) {
+            texture(u, v)
+        } else {
+            (130.0 + 30.0 * ((u + 0.6 * v - edge) / 3.0).clamp(-1.0, 1.0)) as u8
+        };
+        Rgb([grey; 3])
+    })
+}

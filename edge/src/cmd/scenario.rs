@@ -186,9 +186,17 @@ fn render(spec: ScenarioSpec, dir: &Path, preview: bool, quiet_text: bool) -> an
     let min = sizes.iter().copied().fold(f64::INFINITY, f64::min);
     let max = sizes.iter().copied().fold(0.0, f64::max);
     let fps = spec.frames as f64 / render_seconds.max(1e-9);
+    if sizes.is_empty() {
+        eprintln!("warning: {label}: the target is in none of its frames (no AP can be measured on it, no click placed)");
+    }
     if !quiet_text {
+        let size = if sizes.is_empty() {
+            "-".to_string()
+        } else {
+            format!("{min:.0}..{max:.0} px")
+        };
         println!(
-            "{label}: {} frames, target in {} ({} absent), target size {min:.0}..{max:.0} px, {fps:.1} frames/s (+{world_seconds:.1} s world) -> {}",
+            "{label}: {} frames, target in {} ({} absent), target size {size}, {fps:.1} frames/s (+{world_seconds:.1} s world) -> {}",
             spec.frames,
             sizes.len(),
             spec.frames - sizes.len(),

@@ -522,10 +522,20 @@ fn walk(path: &Path, speed: (f64, f64), frames: usize, r: &mut ChaCha8Rng, jogs:
         .collect()
 }
 
-/// The radius around an overhead prop's centre within which it hides what
-/// passes beneath, metres: most of its smaller half-side.
-pub fn cover_radius(sprite: &Sprite) -> f64 {
-    0.45 * f64::from(sprite.extent[0].min(sprite.extent[1]))
+/// Whether an overhead `sprite` centred at `position`, its `+u` turned to
+/// `heading`, hides what passes beneath at `point`: inside the ellipse of
+/// 0.45 of its extent along each of its axes (most of its half-sides). For
+/// a round canopy that is a circle; an awning or a bridge hides along its
+/// long side too, which a circle of its shorter half-side would miss.
+pub fn covers(sprite: &Sprite, position: [f64; 2], heading: f64, point: [f64; 2]) -> bool {
+    let (s, c) = heading.sin_cos();
+    let (dx, dy) = (point[0] - position[0], point[1] - position[1]);
+    let (u, v) = (c * dx + s * dy, -s * dx + c * dy);
+    let (a, b) = (
+        0.45 * f64::from(sprite.extent[0]),
+        0.45 * f64::from(sprite.extent[1]),
+    );
+    (u / a).powi(2) + (v / b).powi(2) < 1.0
 }
 
 /// Bridges (cars) or awnings (people) across the target's route, plus trees
@@ -534,8 +544,8 @@ pub fn cover_radius(sprite: &Sprite) -> f64 {
 /// Each occluder stands on the target's route, so how much of the timeline
 /// it hides depends on how far the target travels, not on the occluder count:
 /// a short phase (a 13-second walk of 20 m) is covered end to end by a dozen
-/// of them. So occluders are budgeted by the frames they hide (the target
-/// within their [`cover_radius`]), street trees already over the route
+/// of them. So occluders are budgeted by the frames they hide (where one
+/// [`covers`] the target), street trees already over the route
 /// included: one that would take the hidden frames past `recipe.max_hidden`
 /// of the timeline is dropped.
 fn place_route_occluders(
@@ -550,16 +560,14 @@ fn place_route_occluders(
         return;
     }
     let budget = (recipe.max_hidden * n as f64).floor() as usize;
-    let under = |t: usize, at: [f64; 2], radius: f64| {
-        let p = target.poses[t].position;
-        (p[0] - at[0]).hypot(p[1] - at[1]) < radius
-    };
     let mut hidden = vec![false; n];
     let mut used = 0;
-    // Marks the frames a cover of `radius` at `at` newly hides, unless that
-    // takes the hidden frames past `limit`.
-    let mut claim = |at: [f64; 2], radius: f64, limit: usize| {
-        let new: Vec<usize> = (0..n).filter(|&t| !hidden[t] && under(t, at, radius)).collect();
+    // Marks the frames `sprite` at `at`, turned to `heading`, newly hides,
+    // unless that takes the hidden frames past `limit`.
+    let mut claim = |sprite: &Sprite, at: [f64; 2], heading: f64, limit: usize| {
+        let new: Vec<usize> = (0..n)
+            .filter(|&t| !hidden[t] && covers(sprite, at, heading, target.poses[t].position))
+            .collect();
         if used + new.len() > limit {
             return false;
         }
@@ -574,9 +582,9 @@ fn place_route_occluders(
     let sprites = &world.sprites;
     world
         .props
-        .retain(|q| !q.above || claim(q.position, cover_radius(&sprites[q.sprite]), budget / 2));
+        .retain(|q| !q.above || claim(&sprites[q.sprite], q.position, q.heading, budget / 2));
     let mut place = |world: &mut World, sprite: Sprite, position: [f64; 2], heading: f64| {
-        if claim(position, cover_radius(&sprite), budget) {
+        if claim(&sprite, position, heading, budget) {
             let sprite = world.add_sprite(sprite);
             world.props.push(Prop {
                 sprite,

@@ -105,6 +105,28 @@ struct Timeline {
 }
 
 impl Timeline {
+    fn plan(spec: ScenarioSpec) -> Self {
+        let (_, world, plan) = plan_timeline(&spec).expect("valid spec");
+        Timeline { spec, world, plan }
+    }
+
+    /// Whether the target is under an overhead prop's opaque pixels, per
+    /// frame.
+    fn covered(&self) -> Vec<bool> {
+        let world = &self.world;
+        let above: Vec<_> = world.props.iter().filter(|q| q.above).collect();
+        self.plan
+            .target
+            .poses
+            .iter()
+            .map(|pose| {
+                above
+                    .iter()
+                    .any(|q| opaque_at(&world.sprites[q.sprite], q, pose.position))
+            })
+            .collect()
+    }
+
     fn label(&self) -> String {
         format!(
             "{:?} {:?} seed {}",
@@ -136,13 +158,7 @@ fn timelines() -> &'static [Timeline] {
                 })
             })
             .collect();
-        specs
-            .into_par_iter()
-            .map(|spec| {
-                let (_, world, plan) = plan_timeline(&spec).expect("valid spec");
-                Timeline { spec, world, plan }
-            })
-            .collect()
+        specs.into_par_iter().map(Timeline::plan).collect()
     })
 }
 
@@ -247,10 +263,43 @@ fn bad_requests_are_refused() {
 /// projected box at least 30 % inside the frame, not within an overhead
 /// prop's cover). The short person-finder test phase once had its whole
 /// 20 m walk covered.
+/// Whether `prop`'s raster is opaque above ground point `p`: the pixels
+/// themselves, not the planner's model of what they hide.
+fn opaque_at(sprite: &sprite::Sprite, prop: &world::Prop, p: [f64; 2]) -> bool {
+    let (s, c) = prop.heading.sin_cos();
+    let (dx, dy) = (p[0] - prop.position[0], p[1] - prop.position[1]);
+    let tpm = f64::from(sprite.texels_per_metre);
+    let x = tpm * (c * dx + s * dy) + sprite.texture.width() as f64 / 2.0;
+    let y = tpm * (-s * dx + c * dy) + sprite.texture.height() as f64 / 2.0;
+    sprite.texture.alpha(0, x as f32, y as f32) >= 0.5
+}
+
+#[test]
+fn overhead_props_hide_the_target_within_the_recipes_budget() {
+    // Seed 15's person-finder test phase walks 4 m, then stands for two
+    // thirds of the phase under the long side of an awning placed on the
+    // walk. Judged by the awning's shorter half-side alone, the planner
+    // kept it, and the target was hidden in every frame.
+    let seed_15 = Timeline::plan(ScenarioSpec {
+        detail: 0.02,
+        ..ScenarioSpec::new(ScenarioName::PersonFinder, Phase::Test, 15)
+    });
+    for t in timelines().iter().chain([&seed_15]) {
+        let hidden = t.covered().iter().filter(|&&c| c).count();
+        let budget = Recipe::of(t.spec.name, t.spec.phase).max_hidden;
+        // The planner's ellipses sit just inside the opaque shapes.
+        let most = ((budget + 0.05) * t.spec.frames as f64) as usize;
+        assert!(
+            hidden <= most,
+            "{}: hidden in {hidden} frames, at most {most}",
+            t.label()
+        );
+    }
+}
+
 #[test]
 fn every_phase_has_its_target_present_often_enough_and_absent_sometimes() {
     for t in timelines() {
-        let (plan, world) = (&t.plan, &t.world);
         let on_screen: Vec<bool> = t
             .projected()
             .iter()
@@ -261,18 +310,7 @@ fn every_phase_has_its_target_present_often_enough_and_absent_sometimes() {
                 })
             })
             .collect();
-        let covered: Vec<bool> = plan
-            .target
-            .poses
-            .iter()
-            .map(|pose| {
-                let p = pose.position;
-                world.props.iter().filter(|q| q.above).any(|q| {
-                    let cover = plan::cover_radius(&world.sprites[q.sprite]);
-                    (q.position[0] - p[0]).hypot(q.position[1] - p[1]) < cover
-                })
-            })
-            .collect();
+        let covered = t.covered();
         let frames = t.spec.frames;
         let count = |f: &dyn Fn(usize) -> bool| (0..frames).filter(|&i| f(i)).count();
         let present = count(&|i| on_screen[i] && !covered[i]);

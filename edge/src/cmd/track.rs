@@ -116,6 +116,10 @@ struct Tuning {
     /// step; 0 for none.
     #[arg(long, hide = true)]
     fallback_window_radius: Option<usize>,
+    /// Least NCC with the template at which a failed step is re-detected;
+    /// 0 for never.
+    #[arg(long, hide = true)]
+    redetect: Option<f32>,
 }
 
 impl Tuning {
@@ -154,6 +158,9 @@ impl Tuning {
         }
         if let Some(radius) = self.fallback_window_radius {
             p.fallback_window_radius = (radius > 0).then_some(radius);
+        }
+        if let Some(least) = self.redetect {
+            p.redetect = (least > 0.0).then_some(least);
         }
         p
     }

@@ -89,6 +89,14 @@ pub struct MedianFlowParams {
     /// off, such as a target at the frame's edge when the camera jumps.
     /// `None`: no such search.
     pub fallback_window_radius: Option<usize>,
+    /// Re-detection: when every search fails (the points lost or
+    /// incoherent, not the box leaving the frame), look for the drift
+    /// correction's template within [`REDETECT_REACH`] of the box's sides
+    /// around the last box, at its size, and take the best match if its NCC
+    /// is at least this. A step the flow cannot follow (a blurred or
+    /// jolted frame) then need not end the track. `None`: a failed step
+    /// fails (OpenCV). Needs [`MedianFlowParams::reanchor`]'s template.
+    pub redetect: Option<f32>,
 }
 
 /// The default of [`MedianFlowParams::reanchor`]: one template cell.
@@ -100,6 +108,12 @@ pub const TEMPLATE_SIDE: usize = 16;
 /// The least NCC with the template at which [`MedianFlowParams::reanchor`]
 /// moves the box.
 pub const REANCHOR_MIN_NCC: f32 = 0.5;
+
+/// How far [`MedianFlowParams::redetect`] looks, in box sides.
+pub const REDETECT_REACH: f64 = 0.5;
+
+/// The default of [`MedianFlowParams::redetect`].
+pub const REDETECT_MIN_NCC: f32 = 0.6;
 
 /// The default of [`MedianFlowParams::template_update`]: about the last 20
 /// frames' look.
@@ -136,7 +150,11 @@ impl Default for MedianFlowParams {
     /// each step's look (479 -> 466 clicks on the 32 and 179 -> 172 on the
     /// 12; folders below OpenCV's mean IoU 14 -> 11 and 2 -> 1), and a
     /// last search with OpenCV's 3x3 windows when both fail (739 -> 735
-    /// clicks on 52 rendered folders, one fewer on four, more on none).
+    /// clicks on 52 rendered folders, one fewer on four, more on none), and
+    /// a re-detection by the template when all three fail (867 -> 857 on
+    /// the 60 folders of seeds 1-15, fewer on seven, more on none; the
+    /// least NCC 0.5, 0.6 and 0.8 gave 722, 724 and 731 on the 52 of seeds
+    /// 1-13 as rendered before, where it started from 735).
     fn default() -> Self {
         Self {
             flow: LucasKanadeParams {
@@ -153,6 +171,7 @@ impl Default for MedianFlowParams {
             reanchor: Some(REANCHOR_REACH),
             fallback_levels: Some(6),
             fallback_window_radius: Some(1),
+            redetect: Some(REDETECT_MIN_NCC),
             template_update: Some(TEMPLATE_UPDATE),
             ..Self::opencv()
         }
@@ -180,6 +199,7 @@ impl MedianFlowParams {
             reanchor: None,
             fallback_levels: None,
             fallback_window_radius: None,
+            redetect: None,
             template_update: None,
         }
     }
@@ -336,35 +356,61 @@ impl MedianFlow {
         pyramid.levels()[0].sample_spaced(x, y, step, TEMPLATE_SIDE, TEMPLATE_SIDE, out);
     }
 
-    /// [`MedianFlowParams::reanchor`]'s correction of `found`, the box on
-    /// `self.next`.
-    fn reanchor(&mut self, found: BBox) -> BBox {
-        let Some(reach) = self.params.reanchor else {
-            return found;
-        };
+    /// The offset, in template cells, of `found` on `self.next` within
+    /// `reach` box sides whose content best matches the template, and that
+    /// match's NCC. Ties keep the smaller move.
+    fn best_match(&mut self, found: &BBox, reach: f64) -> (f32, (i32, i32)) {
         let steps = (reach * TEMPLATE_SIDE as f64).ceil() as i32;
         let mut best: (f32, (i32, i32)) = (f32::NEG_INFINITY, (0, 0));
         for dy in -steps..=steps {
             for dx in -steps..=steps {
-                Self::sample_box(&self.next, &found, (dx, dy), &mut self.candidate);
+                Self::sample_box(&self.next, found, (dx, dy), &mut self.candidate);
                 let score = ncc(&self.template, &self.candidate);
-                // Ties keep the smaller move.
                 let closer = dx.abs() + dy.abs() < best.1 .0.abs() + best.1 .1.abs();
                 if score > best.0 || (score == best.0 && closer) {
                     best = (score, (dx, dy));
                 }
             }
         }
-        if best.0 < REANCHOR_MIN_NCC {
-            return found;
-        }
+        best
+    }
+
+    /// `found` moved by `cells` template cells.
+    fn moved_by_cells(found: &BBox, cells: (i32, i32)) -> BBox {
         let n = TEMPLATE_SIDE as f64;
         BBox::new(
-            found.x + best.1 .0 as f64 * found.w / n,
-            found.y + best.1 .1 as f64 * found.h / n,
+            found.x + cells.0 as f64 * found.w / n,
+            found.y + cells.1 as f64 * found.h / n,
             found.w,
             found.h,
         )
+    }
+
+    /// [`MedianFlowParams::reanchor`]'s correction of `found`, the box on
+    /// `self.next`.
+    fn reanchor(&mut self, found: BBox) -> BBox {
+        let Some(reach) = self.params.reanchor else {
+            return found;
+        };
+        match self.best_match(&found, reach) {
+            (score, cells) if score >= REANCHOR_MIN_NCC => Self::moved_by_cells(&found, cells),
+            _ => found,
+        }
+    }
+
+    /// [`MedianFlowParams::redetect`]: the template's best match around
+    /// `last`, the box on `self.prev`, if it is good enough and inside the
+    /// frame.
+    fn redetect(&mut self, last: &BBox) -> Option<BBox> {
+        let least = self.params.redetect.filter(|_| self.params.reanchor.is_some())?;
+        let (score, cells) = self.best_match(last, REDETECT_REACH);
+        if score < least {
+            return None;
+        }
+        let found = Self::moved_by_cells(last, cells);
+        let (width, height) = self.next.frame_size();
+        self.check_box(&found, width as f64, height as f64).ok()?;
+        Some(found)
     }
 
     /// Blends `found`'s content on `self.next` into the template (see
@@ -599,7 +645,11 @@ impl Tracker for MedianFlow {
         let moved = match self.step(target, None) {
             Ok(moved) => moved,
             // The first failure says why the usual search lost the target.
-            Err(failure) => self.fallback_step(target).ok_or(failure)?,
+            Err(failure) => match self.fallback_step(target) {
+                Some(moved) => moved,
+                None if failure.is_flow() => self.redetect(&target).ok_or(failure)?,
+                None => return Err(failure),
+            },
         };
         let moved = self.reanchor(moved);
         self.update_template(&moved);
@@ -836,6 +886,7 @@ mod tests {
         let target = BBox::from_center(100.0, 75.0, 50.0, 40.0);
         let params = MedianFlowParams {
             max_zoom: Some(1.05),
+            redetect: None,
             ..MedianFlowParams::default()
         };
         let mut tracker = start(params, target);
@@ -916,6 +967,7 @@ mod tests {
         let mut params = MedianFlowParams {
             fallback_levels: None,
             max_zoom: Some(1.2),
+            redetect: None,
             ..MedianFlowParams::default()
         };
         params.flow.levels = 1;
@@ -934,6 +986,35 @@ mod tests {
     }
 
     #[test]
+    fn a_lost_step_is_redetected_by_the_template() {
+        // One level without fallbacks cannot follow a jump of 12 px: the
+        // step fails, and the template's best match within half a box side
+        // is the jumped box (6 and 4 of its 2 px cells away).
+        let target = BBox::new(70.0, 50.0, 32.0, 32.0);
+        let mut params = MedianFlowParams {
+            fallback_levels: None,
+            fallback_window_radius: None,
+            max_zoom: Some(1.2),
+            redetect: None,
+            ..MedianFlowParams::default()
+        };
+        params.flow.levels = 1;
+        let jumped = textured(W, H, 12.0, -8.0, 1.0);
+        let lost = start(params, target).update(&jumped);
+        assert!(lost.as_ref().is_err_and(TrackFailure::is_flow), "{lost:?}");
+        let redetecting = MedianFlowParams {
+            redetect: Some(REDETECT_MIN_NCC),
+            ..params
+        };
+        let got = start(redetecting, target).update(&jumped).unwrap();
+        let want = BBox::new(target.x + 12.0, target.y - 8.0, target.w, target.h);
+        assert!(close(&got, &want, 0.01), "{got:?} vs {want:?}");
+        // A blank frame matches nothing.
+        let blank = RgbImage::from_pixel(W, H, image::Rgb([90, 90, 90]));
+        assert!(start(redetecting, target).update(&blank).is_err());
+    }
+
+    #[test]
     fn narrow_windows_follow_a_jump_the_wide_ones_lose() {
         // A textured target at the frame's right edge, on a scene of two
         // flat tones, and the camera jumps: the 9x9 windows' searches
@@ -943,6 +1024,7 @@ mod tests {
         let target = BBox::new(patch[0], patch[1], patch[2], patch[3]);
         let wide_only = MedianFlowParams {
             fallback_window_radius: None,
+            redetect: None,
             ..MedianFlowParams::default()
         };
         for k in [10.0, 40.0] {

@@ -79,3 +79,15 @@ pub enum TrackFailure {
     #[error("the box degenerated")]
     Degenerate,
 }
+
+impl TrackFailure {
+    /// Whether the optical flow lost the target (its points, their
+    /// coherence or the box's scale), rather than the box leaving the frame,
+    /// degenerating, or a misuse.
+    pub fn is_flow(&self) -> bool {
+        matches!(
+            self,
+            Self::NoPoints | Self::Residual { .. } | Self::Unreliable { .. } | Self::Zoom { .. }
+        )
+    }
+}

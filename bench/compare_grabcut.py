@@ -44,12 +44,6 @@ MIN_WINDOW = 96
 ITERATIONS = 5
 
 
-
-
-
-
-
-
 def square_around(click, side, width, height):
     """The side x side square centred on the click, moved inside the frame (as ours)."""
 

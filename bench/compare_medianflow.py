@@ -41,12 +41,6 @@ FRAME_SUFFIXES = {".jpg", ".jpeg", ".png"}
 LOST_BELOW_IOU = 0.5
 
 
-
-
-
-
-
-
 def replay_opencv(seq, restart_every=None):
     """The scripted user over OpenCV's Median Flow; returns the contract's figures.
     With `restart_every` N, the restarts of `track --restart-every N` instead:

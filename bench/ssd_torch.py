@@ -38,9 +38,6 @@ from pathlib import Path
 from benchlib import ROOT, ensure_venv
 
 
-
-
-
 # The backbone of SsdConfig::Light: ("conv", out, kernel, stride, padding) with
 # BatchNorm and ReLU, or "source" (the activation feeds a pair of heads).
 LIGHT = [

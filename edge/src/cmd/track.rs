@@ -75,6 +75,10 @@ struct Tuning {
     /// on the others.
     #[arg(long, hide = true)]
     finest_window_radius: Option<usize>,
+    /// Side of the cells sharing the coarse levels' searches, in samples;
+    /// 0 for none.
+    #[arg(long, hide = true)]
+    coarse_cell: Option<f32>,
     /// Pyramid levels.
     #[arg(long, hide = true)]
     levels: Option<usize>,
@@ -133,6 +137,9 @@ impl Tuning {
         p.flow.levels = self.levels.unwrap_or(p.flow.levels);
         if let Some(radius) = self.finest_window_radius {
             p.flow.finest_window_radius = (radius > 0).then_some(radius);
+        }
+        if let Some(side) = self.coarse_cell {
+            p.flow.coarse_cell = (side > 0.0).then_some(side);
         }
         if let Some(margin) = self.search_margin {
             p.search_margin = (margin > 0.0).then_some(margin);

@@ -60,6 +60,15 @@ pub struct LucasKanadeParams {
     /// levels, the narrow one then places the point without averaging the
     /// flow over a wide neighbourhood.
     pub finest_window_radius: Option<usize>,
+    /// Side, in samples of each level, of the cells in which points share
+    /// their coarse levels' search: above the finest level every point of a
+    /// cell takes the displacement found for the cell's centre (see
+    /// [`CoarseMemo`]). On a coarse level the points of a small target lie
+    /// a fraction of a sample apart, and their windows nearly coincide.
+    /// Only with windows of `window_radius`: narrower ones (see
+    /// [`LucasKanade::set_window_radius`]) search every point on its own.
+    /// `None`: every point searches every level (OpenCV).
+    pub coarse_cell: Option<f32>,
 }
 
 impl LucasKanadeParams {
@@ -78,7 +87,42 @@ impl Default for LucasKanadeParams {
             epsilon: 0.3,
             min_eigenvalue: 0.1,
             finest_window_radius: None,
+            coarse_cell: None,
         }
+    }
+}
+
+/// The coarse levels' displacements found last, one per level, for
+/// [`LucasKanadeParams::coarse_cell`]. A cell's displacement depends on the
+/// cell alone (cells nest from level to level, and each level's search
+/// starts from the cell's centre with the coarser cell's displacement), so
+/// which point filled an entry does not matter and the results do not
+/// depend on the order points come in. Valid for one pair of pyramids and
+/// one set of search settings: [`CoarseMemo::clear`] between them.
+#[derive(Clone, Debug, Default)]
+pub struct CoarseMemo {
+    /// Per level, the last cell searched and its displacement.
+    entries: Vec<Option<((i32, i32), Point)>>,
+}
+
+impl CoarseMemo {
+    /// Forgets every displacement.
+    pub fn clear(&mut self) {
+        self.entries.clear();
+    }
+
+    fn get(&self, level: usize, cell: (i32, i32)) -> Option<Point> {
+        match self.entries.get(level) {
+            Some(&Some((at, shift))) if at == cell => Some(shift),
+            _ => None,
+        }
+    }
+
+    fn put(&mut self, level: usize, cell: (i32, i32), shift: Point) {
+        if self.entries.len() <= level {
+            self.entries.resize(level + 1, None);
+        }
+        self.entries[level] = Some((cell, shift));
     }
 }
 
@@ -136,14 +180,15 @@ impl LucasKanade {
     }
 
     /// Follows `p` (frame sample coordinates) from `prev` into `next`,
-    /// starting the search at `p` itself.
+    /// starting the search at `p` itself. `memo` holds the coarse levels'
+    /// shared searches of earlier points between the same two pyramids.
     ///
     /// A window's flow is that of its texture, which need not be centred on
     /// the point: [`Flow::anchor`] is where a linear motion field
     /// (translation plus scale) has the displacement the solver found. Scale
     /// is best measured between anchors, as the points of a small target on
     /// a flat background all lean towards the target's texture.
-    pub fn track(&mut self, prev: &Pyramid, next: &Pyramid, p: Point) -> Flow {
+    pub fn track(&mut self, prev: &Pyramid, next: &Pyramid, p: Point, memo: &mut CoarseMemo) -> Flow {
         // Level 0 always exists once built, so at least one level runs.
         let levels = self
             .levels
@@ -161,25 +206,40 @@ impl LucasKanade {
             found: true,
             anchor: p,
         };
-        for level in (0..levels).rev() {
-            let radius = self.radius;
-            if level == 0 {
-                if let Some(fine) = self.params.finest_window_radius {
-                    self.radius = fine.clamp(1, radius);
-                }
+        // Narrower windows than configured (a last search's) each search on
+        // their own: they are there to find the few points the wide ones miss.
+        let shared = self
+            .params
+            .coarse_cell
+            .filter(|_| self.radius == self.params.window_radius);
+        if let Some(side) = shared {
+            // Displacements rather than positions, so that a cell's search
+            // depends on the cell alone, to the last bit.
+            let mut shift = Point::new((prev_x - next_x) / top, (prev_y - next_y) / top);
+            for level in (1..levels).rev() {
+                let scale = (1u32 << level) as f32;
+                let at = Point::new((p.x - prev_x) / scale, (p.y - prev_y) / scale);
+                shift = self.search_cell(prev, next, level, side, at, shift, memo);
+                shift = Point::new(shift.x * 2.0, shift.y * 2.0);
             }
-            let scale = (1u32 << level) as f32;
-            let at = Point::new((p.x - prev_x) / scale, (p.y - prev_y) / scale);
-            let refined = self.refine(prev, next, level, at, &mut guess);
-            self.radius = radius;
-            if level == 0 {
-                flow.found = refined == Refined::Matched;
-                if flow.found {
-                    flow.anchor = Point::new(p.x + self.lean.x, p.y + self.lean.y);
-                }
-            } else {
+            guess = Point::new(p.x - prev_x + shift.x, p.y - prev_y + shift.y);
+        } else {
+            for level in (1..levels).rev() {
+                let scale = (1u32 << level) as f32;
+                let at = Point::new((p.x - prev_x) / scale, (p.y - prev_y) / scale);
+                self.refine(prev, next, level, at, &mut guess);
                 guess = Point::new(guess.x * 2.0, guess.y * 2.0);
             }
+        }
+        let radius = self.radius;
+        if let Some(fine) = self.params.finest_window_radius {
+            self.radius = fine.clamp(1, radius);
+        }
+        let at = Point::new(p.x - prev_x, p.y - prev_y);
+        flow.found = self.refine(prev, next, 0, at, &mut guess) == Refined::Matched;
+        self.radius = radius;
+        if flow.found {
+            flow.anchor = Point::new(p.x + self.lean.x, p.y + self.lean.y);
         }
         flow.to = Point::new(guess.x + next_x, guess.y + next_y);
         let inside = flow.to.x >= -0.5
@@ -188,6 +248,33 @@ impl LucasKanade {
             && flow.to.y <= height as f32 - 0.5;
         flow.found &= inside;
         flow
+    }
+
+    /// The displacement on `level` of a point at `at` (level coordinates)
+    /// that arrives with the coarser levels' displacement `shift`: that of
+    /// the search from its cell's centre, taken from `memo` when the last
+    /// point on this level was in the same cell.
+    #[allow(clippy::too_many_arguments)]
+    fn search_cell(
+        &mut self,
+        prev: &Pyramid,
+        next: &Pyramid,
+        level: usize,
+        side: f32,
+        at: Point,
+        shift: Point,
+        memo: &mut CoarseMemo,
+    ) -> Point {
+        // `as` saturates, so NaN or huge coordinates make a cell of their own.
+        let cell = ((at.x / side).floor() as i32, (at.y / side).floor() as i32);
+        memo.get(level, cell).unwrap_or_else(|| {
+            let centre = Point::new((cell.0 as f32 + 0.5) * side, (cell.1 as f32 + 0.5) * side);
+            let mut moved = Point::new(centre.x + shift.x, centre.y + shift.y);
+            self.refine(prev, next, level, centre, &mut moved);
+            let found = Point::new(moved.x - centre.x, moved.y - centre.y);
+            memo.put(level, cell, found);
+            found
+        })
     }
 
     /// Gauss-Newton iterations at one level: moves `guess` (in `next`) so its
@@ -367,21 +454,70 @@ mod tests {
         let prev = pyramid(&textured(160, 120, 0.0, 0.0, 1.0));
         let next = pyramid(&textured(160, 120, dx as f64, dy as f64, 1.0));
         let from = [Point::new(60.0, 50.0), Point::new(100.0, 70.0)];
-        for finest_window_radius in [None, Some(1)] {
+        let settings = [
+            (None, None),
+            (Some(1), None),
+            (Some(2), Some(0.5)),
+            (Some(2), Some(1.0)),
+        ];
+        for (finest_window_radius, coarse_cell) in settings {
             let mut lk = LucasKanade::new(LucasKanadeParams {
                 window_radius: 4,
                 epsilon: 0.01,
                 finest_window_radius,
+                coarse_cell,
                 ..Default::default()
             });
+            let mut memo = CoarseMemo::default();
             for p in from {
-                let flow = lk.track(&prev, &next, p);
+                let flow = lk.track(&prev, &next, p, &mut memo);
                 let q = flow.to;
                 assert!(
                     flow.found && (q.x - p.x - dx).abs() < 0.15 && (q.y - p.y - dy).abs() < 0.15,
-                    "{finest_window_radius:?}: {p:?} -> {flow:?}"
+                    "{finest_window_radius:?}, {coarse_cell:?}: {p:?} -> {flow:?}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn shared_coarse_searches_do_not_depend_on_the_order_of_points() {
+        let prev = pyramid(&textured(160, 120, 0.0, 0.0, 1.0));
+        let next = pyramid(&textured(160, 120, 2.6, 1.3, 1.0));
+        let params = LucasKanadeParams {
+            window_radius: 4,
+            levels: 5,
+            finest_window_radius: Some(2),
+            coarse_cell: Some(0.5),
+            ..Default::default()
+        };
+        // A small target's grid: points 1.2 px apart share cells above level 1.
+        let points: Vec<Point> = (0..100)
+            .map(|k| Point::new(70.0 + 1.2 * (k % 10) as f32, 50.0 + 1.2 * (k / 10) as f32))
+            .collect();
+        // Each point's flow when the points come in `order` (indices, some twice).
+        let run = |order: &[usize]| {
+            let mut lk = LucasKanade::new(params);
+            let mut memo = CoarseMemo::default();
+            let mut flows = vec![None; points.len()];
+            for &k in order {
+                flows[k] = Some(lk.track(&prev, &next, points[k], &mut memo));
+            }
+            flows
+        };
+        let forwards: Vec<usize> = (0..points.len()).collect();
+        let backwards: Vec<usize> = forwards.iter().rev().copied().collect();
+        let jumping: Vec<usize> = forwards.iter().step_by(7).chain(&forwards).copied().collect();
+        let in_order = run(&forwards);
+        assert_eq!(in_order, run(&backwards));
+        assert_eq!(in_order, run(&jumping));
+        let in_order = points.iter().zip(in_order.iter().flatten());
+        // Sharing is an approximation only of the coarse levels: every point still finds the shift.
+        for (p, flow) in in_order {
+            assert!(
+                flow.found && (flow.to.x - p.x - 2.6).abs() < 0.2 && (flow.to.y - p.y - 1.3).abs() < 0.2,
+                "{p:?} -> {flow:?}"
+            );
         }
     }
 
@@ -405,7 +541,7 @@ mod tests {
             levels: 1,
             ..Default::default()
         });
-        let flow = lk.track(&prev, &next, Point::new(100.0, 60.0));
+        let flow = lk.track(&prev, &next, Point::new(100.0, 60.0), &mut CoarseMemo::default());
         assert!(!flow.found, "{flow:?}");
     }
 
@@ -413,7 +549,8 @@ mod tests {
     fn flat_windows_are_not_found() {
         let flat = pyramid(&image::RgbImage::from_pixel(64, 64, image::Rgb([120; 3])));
         let p = Point::new(30.0, 30.0);
-        let flow = LucasKanade::new(LucasKanadeParams::default()).track(&flat, &flat, p);
+        let flow =
+            LucasKanade::new(LucasKanadeParams::default()).track(&flat, &flat, p, &mut CoarseMemo::default());
         assert!(!flow.found);
         assert_eq!(flow.anchor, p);
     }

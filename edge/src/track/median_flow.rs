@@ -10,7 +10,7 @@
 //! `legacy::TrackerMedianFlow`; the default adds what measured better on the
 //! rendered scenarios (see [`MedianFlowParams::default`]).
 
-use super::lucas_kanade::{LucasKanade, LucasKanadeParams, Point};
+use super::lucas_kanade::{CoarseMemo, LucasKanade, LucasKanadeParams, Point};
 use super::pyramid::{Pyramid, Region};
 use super::{TrackFailure, Tracker};
 use crate::geometry::BBox;
@@ -102,6 +102,12 @@ pub struct MedianFlowParams {
 /// The default of [`MedianFlowParams::reanchor`]: one template cell.
 pub const REANCHOR_REACH: f64 = 0.05;
 
+/// The default of [`LucasKanadeParams::coarse_cell`]: points within 0.75
+/// samples of a coarse level share its search, so a point starts at most
+/// 0.53 samples (half the cell's diagonal) from its own position there, which
+/// the next finer level's search absorbs.
+pub const COARSE_CELL: f32 = 0.75;
+
 /// Samples per side of the template [`MedianFlowParams::reanchor`] compares.
 pub const TEMPLATE_SIDE: usize = 16;
 
@@ -154,13 +160,18 @@ impl Default for MedianFlowParams {
     /// a re-detection by the template when all three fail (867 -> 857 on
     /// the 60 folders of seeds 1-15, fewer on seven, more on none; the
     /// least NCC 0.5, 0.6 and 0.8 gave 722, 724 and 731 on the 52 of seeds
-    /// 1-13 as rendered before, where it started from 735).
+    /// 1-13 as rendered before, where it started from 735); and coarse
+    /// levels searched once per cell of 0.75 samples (857 -> 852 clicks on
+    /// the 60, none above OpenCV's; cells of 0.5 / 1 / 1.5 / 2 samples gave
+    /// 866 / 857 / 843 / 856, each above OpenCV's on one to three folders;
+    /// 1.0-2.0x the updates per second).
     fn default() -> Self {
         Self {
             flow: LucasKanadeParams {
                 window_radius: 4,
                 levels: 5,
                 finest_window_radius: Some(2),
+                coarse_cell: Some(COARSE_CELL),
                 ..LucasKanadeParams::default()
             },
             ncc_fits_box: true,
@@ -263,6 +274,9 @@ struct Tracked {
 #[repr(align(128))]
 struct Follower {
     flow: LucasKanade,
+    /// The coarse levels' shared searches forwards and backwards.
+    memo_forward: CoarseMemo,
+    memo_backward: CoarseMemo,
     patch_prev: Vec<f32>,
     patch_next: Vec<f32>,
 }
@@ -279,11 +293,11 @@ impl Follower {
     /// Tracks `point` forwards from `prev` to `next` and back, and
     /// correlates its patches.
     fn follow(&mut self, prev: &Pyramid, next: &Pyramid, patch: NccPatch, point: &mut Tracked) {
-        let forward = self.flow.track(prev, next, point.start);
+        let forward = self.flow.track(prev, next, point.start, &mut self.memo_forward);
         point.forward = forward.to;
         point.found_forward = forward.found;
         point.anchor = forward.anchor;
-        let back = self.flow.track(next, prev, forward.to);
+        let back = self.flow.track(next, prev, forward.to, &mut self.memo_backward);
         let error = point.start.distance(back.to);
         point.fb_error = if error.is_finite() { error } else { f32::INFINITY };
         let n = patch.side * patch.side;
@@ -322,6 +336,8 @@ impl MedianFlow {
         let side = params.ncc_window.max(MIN_NCC_WINDOW);
         let follower = Follower {
             flow: LucasKanade::new(params.flow),
+            memo_forward: CoarseMemo::default(),
+            memo_backward: CoarseMemo::default(),
             patch_prev: vec![0.0; side * side],
             patch_next: vec![0.0; side * side],
         };
@@ -503,6 +519,9 @@ impl MedianFlow {
         let share = self.points.len().div_ceil(self.followers.len()).max(1);
         let mut shares = self.points.chunks_mut(share).zip(&mut self.followers);
         let follow_share = move |(points, follower): (&mut [Tracked], &mut Follower)| {
+            // New pyramids or new search settings.
+            follower.memo_forward.clear();
+            follower.memo_backward.clear();
             for point in points {
                 follower.follow(prev, next, patch, point);
             }
@@ -1018,7 +1037,7 @@ mod tests {
     fn narrow_windows_follow_a_jump_the_wide_ones_lose() {
         // A textured target at the frame's right edge, on a scene of two
         // flat tones, and the camera jumps: the 9x9 windows' searches
-        // scatter (a zoom failure on five and six levels), the 3x3 windows
+        // scatter (a zoom or residual failure on five and six levels), the 3x3 windows
         // find the jump.
         let patch = [170.0, 60.0, 30.0, 14.0];
         let target = BBox::new(patch[0], patch[1], patch[2], patch[3]);
@@ -1036,7 +1055,7 @@ mod tests {
                 tracker.update(&patch_by_edge(W, H, patch, 230.0, -k, k / 2.0))
             };
             let lost = run(wide_only);
-            assert!(matches!(lost, Err(TrackFailure::Zoom { .. })), "{k}: {lost:?}");
+            assert!(lost.as_ref().is_err_and(TrackFailure::is_flow), "{k}: {lost:?}");
             let got = run(MedianFlowParams::default()).unwrap();
             let want = BBox::new(target.x - k, target.y + k / 2.0, target.w, target.h);
             assert!(close(&got, &want, 1.0), "{k}: {got:?} vs {want:?}");

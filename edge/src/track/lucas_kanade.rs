@@ -199,8 +199,6 @@ impl LucasKanade {
         let (prev_x, prev_y) = prev.origin();
         let (next_x, next_y) = next.origin();
         let top = (1u32 << (levels - 1)) as f32;
-        // Each pyramid in its own level coordinates.
-        let mut guess = Point::new((p.x - next_x) / top, (p.y - next_y) / top);
         let mut flow = Flow {
             to: p,
             found: true,
@@ -212,7 +210,8 @@ impl LucasKanade {
             .params
             .coarse_cell
             .filter(|_| self.radius == self.params.window_radius);
-        if let Some(side) = shared {
+        // The search's start on the finest level, in `next`'s coordinates.
+        let mut guess = if let Some(side) = shared {
             // Displacements rather than positions, so that a cell's search
             // depends on the cell alone, to the last bit.
             let mut shift = Point::new((prev_x - next_x) / top, (prev_y - next_y) / top);
@@ -222,15 +221,18 @@ impl LucasKanade {
                 shift = self.search_cell(prev, next, level, side, at, shift, memo);
                 shift = Point::new(shift.x * 2.0, shift.y * 2.0);
             }
-            guess = Point::new(p.x - prev_x + shift.x, p.y - prev_y + shift.y);
+            Point::new(p.x - prev_x + shift.x, p.y - prev_y + shift.y)
         } else {
+            // Each pyramid in its own level coordinates.
+            let mut guess = Point::new((p.x - next_x) / top, (p.y - next_y) / top);
             for level in (1..levels).rev() {
                 let scale = (1u32 << level) as f32;
                 let at = Point::new((p.x - prev_x) / scale, (p.y - prev_y) / scale);
                 self.refine(prev, next, level, at, &mut guess);
                 guess = Point::new(guess.x * 2.0, guess.y * 2.0);
             }
-        }
+            guess
+        };
         let radius = self.radius;
         if let Some(fine) = self.params.finest_window_radius {
             self.radius = fine.clamp(1, radius);

@@ -161,10 +161,10 @@ impl Default for MedianFlowParams {
     /// the 60 folders of seeds 1-15, fewer on seven, more on none; the
     /// least NCC 0.5, 0.6 and 0.8 gave 722, 724 and 731 on the 52 of seeds
     /// 1-13 as rendered before, where it started from 735); and coarse
-    /// levels searched once per cell of 0.75 samples (857 -> 852 clicks on
-    /// the 60, none above OpenCV's; cells of 0.5 / 1 / 1.5 / 2 samples gave
-    /// 866 / 857 / 843 / 856, each above OpenCV's on one to three folders;
-    /// 1.0-2.0x the updates per second).
+    /// levels searched once per cell of 0.75 samples (857 -> 845 clicks on
+    /// the 60, none above OpenCV's; cells of 0.5 / 1 / 1.5 samples gave
+    /// 864 / 857 / 845, each above OpenCV's on one or two folders; 0.97-2.02x
+    /// the updates per second, median 1.26x).
     fn default() -> Self {
         Self {
             flow: LucasKanadeParams {

@@ -124,6 +124,9 @@ struct Tuning {
     /// 0 for never.
     #[arg(long, hide = true)]
     redetect: Option<f32>,
+    /// Least share of the points the flow must find; 0 for any number.
+    #[arg(long, hide = true)]
+    min_found: Option<f32>,
 }
 
 impl Tuning {
@@ -137,6 +140,9 @@ impl Tuning {
         p.flow.levels = self.levels.unwrap_or(p.flow.levels);
         if let Some(radius) = self.finest_window_radius {
             p.flow.finest_window_radius = (radius > 0).then_some(radius);
+        }
+        if let Some(share) = self.min_found {
+            p.min_found = (share > 0.0).then_some(share);
         }
         if let Some(side) = self.coarse_cell {
             p.flow.coarse_cell = (side > 0.0).then_some(side);

@@ -97,6 +97,12 @@ pub struct MedianFlowParams {
     /// jolted frame) then need not end the track. `None`: a failed step
     /// fails (OpenCV). Needs [`MedianFlowParams::reanchor`]'s template.
     pub redetect: Option<f32>,
+    /// A step whose flow finds less than this share of the grid's points
+    /// is taken only when the fallback searches all fail: a few survivors'
+    /// medians are those of whatever they happened to land on, such as a
+    /// fast target's background when most windows ran off the search area.
+    /// `None`: any number of points makes a step (OpenCV).
+    pub min_found: Option<f32>,
 }
 
 /// The default of [`MedianFlowParams::reanchor`]: one template cell.
@@ -107,6 +113,9 @@ pub const REANCHOR_REACH: f64 = 0.05;
 /// 0.53 samples (half the cell's diagonal) from its own position there, which
 /// the next finer level's search absorbs.
 pub const COARSE_CELL: f32 = 0.75;
+
+/// The default of [`MedianFlowParams::min_found`]: a tenth of the points.
+pub const MIN_FOUND: f32 = 0.1;
 
 /// Samples per side of the template [`MedianFlowParams::reanchor`] compares.
 pub const TEMPLATE_SIDE: usize = 16;
@@ -164,7 +173,12 @@ impl Default for MedianFlowParams {
     /// levels searched once per cell of 0.75 samples (857 -> 845 clicks on
     /// the 60, none above OpenCV's; cells of 0.5 / 1 / 1.5 samples gave
     /// 864 / 857 / 845, each above OpenCV's on one or two folders; 0.97-2.02x
-    /// the updates per second, median 1.26x).
+    /// the updates per second, median 1.26x); and a step on less than a
+    /// tenth of the points taken only when the fallbacks fail (845 -> 844
+    /// clicks on the 60, 131 on 8 held-out ones either way; restarted every
+    /// 20 frames, pooled mean IoU 0.7180 -> 0.7188 over the 68, folders
+    /// below OpenCV's 3 -> 2; a twentieth, a fifth or three tenths: 844,
+    /// 845, 845).
     fn default() -> Self {
         Self {
             flow: LucasKanadeParams {
@@ -184,6 +198,7 @@ impl Default for MedianFlowParams {
             fallback_window_radius: Some(1),
             redetect: Some(REDETECT_MIN_NCC),
             template_update: Some(TEMPLATE_UPDATE),
+            min_found: Some(MIN_FOUND),
             ..Self::opencv()
         }
     }
@@ -212,6 +227,7 @@ impl MedianFlowParams {
             fallback_window_radius: None,
             redetect: None,
             template_update: None,
+            min_found: None,
         }
     }
 
@@ -538,7 +554,17 @@ impl MedianFlow {
         });
     }
 
-    /// The searches after a failed step: over
+    /// Whether the last step's flow found less than
+    /// [`MedianFlowParams::min_found`] of its points.
+    fn found_too_few(&self) -> bool {
+        self.params.min_found.is_some_and(|share| {
+            let found = self.points.iter().filter(|p| p.found_forward).count();
+            (found as f32) < share * self.points.len() as f32
+        })
+    }
+
+    /// The searches after a failed (or [sparse](MedianFlowParams::min_found))
+    /// step: over
     /// [`MedianFlowParams::fallback_levels`] if that reaches further than
     /// the first search (otherwise it would repeat it), then, if that fails
     /// too, with [`MedianFlowParams::fallback_window_radius`]'s windows if
@@ -661,13 +687,15 @@ impl Tracker for MedianFlow {
         let region = self.search_region(frame, &target);
         let (levels, min_side) = (self.params.pyramid_levels(), self.params.flow.min_level_side());
         self.next.build(frame, region, levels, min_side);
-        let moved = match self.step(target, None) {
-            Ok(moved) => moved,
+        let first = self.step(target, None);
+        let sparse = first.is_ok() && self.found_too_few();
+        let moved = match first {
+            Ok(moved) if !sparse => moved,
             // The first failure says why the usual search lost the target.
-            Err(failure) => match self.fallback_step(target) {
-                Some(moved) => moved,
-                None if failure.is_flow() => self.redetect(&target).ok_or(failure)?,
-                None => return Err(failure),
+            first => match (self.fallback_step(target), first) {
+                (Some(moved), _) | (None, Ok(moved)) => moved,
+                (None, Err(failure)) if failure.is_flow() => self.redetect(&target).ok_or(failure)?,
+                (None, Err(failure)) => return Err(failure),
             },
         };
         let moved = self.reanchor(moved);
@@ -1002,6 +1030,38 @@ mod tests {
             let want = BBox::new(target.x + dx, target.y - dx / 2.0, target.w, target.h);
             assert!(close(&got, &want, 0.3), "{dx}: {got:?} vs {want:?}");
         }
+    }
+
+    #[test]
+    fn a_sparse_step_waits_for_the_fallback_search() {
+        // A textured patch on flat tones jumps 40 px: one level's windows
+        // find 47 of the 100 points, on the wrong places (the box lands
+        // 23 px off). Asking for half the points, that step waits for the
+        // two-level search, which follows the jump; with no fallback it is
+        // still taken rather than failing.
+        let patch = [100.0, 60.0, 30.0, 20.0];
+        let target = BBox::new(patch[0], patch[1], patch[2], patch[3]);
+        let k = 40.0;
+        let want = BBox::new(target.x - k, target.y + k / 2.0, target.w, target.h);
+        let run = |min_found, fallback_levels| {
+            let mut params = MedianFlowParams {
+                fallback_levels,
+                fallback_window_radius: None,
+                redetect: None,
+                min_found,
+                ..MedianFlowParams::default()
+            };
+            params.flow.levels = 1;
+            let mut tracker = MedianFlow::new(params);
+            let frame = |dx, dy| patch_by_edge(W, H, patch, 150.0, dx, dy);
+            tracker.init(&frame(0.0, 0.0), target).unwrap();
+            tracker.update(&frame(-k, k / 2.0)).unwrap()
+        };
+        let sparse = run(None, Some(2));
+        assert!(!close(&sparse, &want, 10.0), "{sparse:?}");
+        let waited = run(Some(0.5), Some(2));
+        assert!(close(&waited, &want, 0.5), "{waited:?} vs {want:?}");
+        assert_eq!(run(Some(0.5), None), run(None, None));
     }
 
     #[test]

@@ -10,6 +10,7 @@ use clickbait_edge::detect;
 use clickbait_edge::segment::{self, Segmenter};
 use clickbait_edge::sequence::Sequence;
 use clickbait_edge::toot::{rounds, Benchmark, Outcome, StartingWeights, Strategy, TestSet, TrainPhase};
+use clickbait_edge::train::augment::DuplicateView;
 use clickbait_edge::train::{checkpoint, AdamParams, RoundNorm};
 use indicatif::ProgressBar;
 use std::ops::Range;
@@ -135,6 +136,12 @@ pub struct RunArgs {
     /// the running ones) instead of the pretrained statistics, fixed.
     #[arg(long)]
     batch_stats: bool,
+    /// Beyond the paper: the online batch's two augmented duplicates are
+    /// the whole frames (jittered and mirrored) rather than the paper's
+    /// random crops, which zoom in by up to 3.2x and may keep a quarter of
+    /// the target.
+    #[arg(long)]
+    no_crop: bool,
     /// Beyond the paper: the tracking strategies start the tracker from a
     /// click's tight box (the segmented region grown 5 %) rather than from
     /// the box that trains, which the paper's post-processing enlarges by
@@ -183,6 +190,11 @@ impl RunArgs {
             start: StartingWeights::of(&pretrained, adam)?
                 .with_replay(self.replay)
                 .with_weight_average(self.average)
+                .with_duplicate_view(if self.no_crop {
+                    DuplicateView::Whole
+                } else {
+                    DuplicateView::Cropped
+                })
                 .with_round_norm(if self.batch_stats {
                     RoundNorm::Batch
                 } else {

@@ -15,6 +15,7 @@ use crate::detect::{Detector, SsdConfig};
 use crate::engine::{ClickSegmenter, Counters, Engine, Extensions};
 use crate::sequence::Sequence;
 use crate::track::{MedianFlow, MedianFlowParams};
+use crate::train::augment::DuplicateView;
 use crate::train::{AdamParams, RoundNorm, Trainer};
 use candle_core::{Device, Tensor};
 use serde::Serialize;
@@ -30,6 +31,7 @@ pub struct StartingWeights {
     adam: AdamParams,
     replay: usize,
     round_norm: RoundNorm,
+    duplicate_view: DuplicateView,
     average: Option<f64>,
 }
 
@@ -44,6 +46,7 @@ impl StartingWeights {
             adam,
             replay: 0,
             round_norm: RoundNorm::default(),
+            duplicate_view: DuplicateView::default(),
             average: None,
         })
     }
@@ -53,6 +56,15 @@ impl StartingWeights {
     pub fn with_round_norm(self, norm: RoundNorm) -> Self {
         Self {
             round_norm: norm,
+            ..self
+        }
+    }
+
+    /// The same, with online batches whose duplicates show `view` of their
+    /// frame ([`Trainer::with_duplicate_view`]).
+    pub fn with_duplicate_view(self, view: DuplicateView) -> Self {
+        Self {
+            duplicate_view: view,
             ..self
         }
     }
@@ -84,7 +96,8 @@ impl StartingWeights {
     fn trainer(&self, seed: u64) -> candle_core::Result<Trainer> {
         let mut trainer = Trainer::new(self.config, &self.device, self.adam, seed)?
             .with_replay(self.replay)
-            .with_round_norm(self.round_norm);
+            .with_round_norm(self.round_norm)
+            .with_duplicate_view(self.duplicate_view);
         trainer.set_weights(&self.weights)?;
         trainer.with_weight_average(self.average)
     }

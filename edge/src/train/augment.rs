@@ -40,14 +40,34 @@ pub fn pretraining(sample: &Sample, rng: &mut impl Rng) -> Sample {
     mirror(random_crop(&s, rng), rng)
 }
 
-/// The augmentation of the online batch's duplicates: crop, then scaled to
-/// `side` x `side` (the detector's input), then jitter and mirror. The
-/// jitter is a per-pixel map, so applying it after the crop and the resize
-/// changes nothing but the number of pixels it runs on (a 720-line frame
-/// has 5.8 times as many as a 300-pixel input). The crop is read straight
-/// from `sample`'s pixels while scaling, never copied out.
-pub fn online(sample: &Sample, side: u32, rng: &mut impl Rng) -> Sample {
-    let cropped = match crop_region(sample, rng) {
+/// What the online batch's duplicates show of their frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum DuplicateView {
+    /// The paper's: a random crop ([`random_crop`]'s ranges), which zooms in
+    /// by up to 3.2x and may keep as little as [`MIN_COVERED`] of the box.
+    #[default]
+    Cropped,
+    /// Beyond the paper: the whole frame, jittered and mirrored, so the
+    /// duplicates keep the object whole and at its size. It suits a test
+    /// phase of small targets: person-finder's peak doubles (`toot
+    /// --strategy bbox --runs 1`, seeds 1-5: P_max 0.17-0.23 against
+    /// 0.08-0.12), while car-chaser's falls by 0.03-0.06 (docs/toot,
+    /// session 27).
+    Whole,
+}
+
+/// The augmentation of the online batch's duplicates: cropped as `view`
+/// says, then scaled to `side` x `side` (the detector's input), then jitter
+/// and mirror. The jitter is a per-pixel map, so applying it after the crop
+/// and the resize changes nothing but the number of pixels it runs on (a
+/// 720-line frame has 5.8 times as many as a 300-pixel input). The crop is
+/// read straight from `sample`'s pixels while scaling, never copied out.
+pub fn online(sample: &Sample, side: u32, view: DuplicateView, rng: &mut impl Rng) -> Sample {
+    let region = match view {
+        DuplicateView::Cropped => crop_region(sample, rng),
+        DuplicateView::Whole => None,
+    };
+    let cropped = match region {
         Some((crop, boxes)) => {
             let (fx, fy) = (side as f64 / crop.w, side as f64 / crop.h);
             Sample {
@@ -302,10 +322,44 @@ mod tests {
     }
 
     #[test]
+    fn whole_duplicates_keep_the_box_at_the_input_scale() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        // 64 x 48 -> 32 x 32: the 10 x 16 box becomes 5 x 32/3, mirrored or not.
+        let (scaled, mirrored) = (
+            BBox::new(10.0, 10.0 * 2.0 / 3.0, 5.0, 16.0 * 2.0 / 3.0),
+            BBox::new(17.0, 10.0 * 2.0 / 3.0, 5.0, 16.0 * 2.0 / 3.0),
+        );
+        let mut seen = [false; 2];
+        for _ in 0..20 {
+            let out = online(&sample(), 32, DuplicateView::Whole, &mut rng);
+            assert_eq!(out.image.dimensions(), (32, 32));
+            let b = out.boxes[0];
+            let near = |want: BBox| {
+                (b.x - want.x).abs() < 1e-9
+                    && (b.y - want.y).abs() < 1e-9
+                    && (b.w - want.w).abs() < 1e-9
+                    && (b.h - want.h).abs() < 1e-9
+            };
+            assert!(near(scaled) || near(mirrored), "{b:?}");
+            seen[usize::from(near(mirrored))] = true;
+        }
+        // Cropped duplicates change the box's size.
+        let sizes: Vec<f64> = (0..20)
+            .map(|_| online(&sample(), 32, DuplicateView::Cropped, &mut rng).boxes[0].w)
+            .collect();
+        assert_eq!(seen, [true, true]);
+        assert!(sizes.iter().any(|&w| (w - 5.0).abs() > 0.5), "{sizes:?}");
+    }
+
+    #[test]
     fn pipelines_keep_a_box_inside_the_image() {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         for _ in 0..20 {
-            for out in [pretraining(&sample(), &mut rng), online(&sample(), 40, &mut rng)] {
+            for out in [
+                pretraining(&sample(), &mut rng),
+                online(&sample(), 40, DuplicateView::Cropped, &mut rng),
+                online(&sample(), 40, DuplicateView::Whole, &mut rng),
+            ] {
                 let (w, h) = out.image.dimensions();
                 let b = out.boxes[0];
                 assert!(

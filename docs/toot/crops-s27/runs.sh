@@ -1,6 +1,7 @@
 #!/bin/bash
 # Session 27's crop comparison: one bbox run per augmentation seed, with the
-# paper's cropped duplicates and with `--no-crop`, on the seed-1 renders.
+# paper's cropped duplicates, with `--no-crop`, and with `--no-crop --replay
+# 200`, on the seed-1 renders.
 # usage: runs.sh BIN DATA OUT   (DATA from `scenario --all --out DATA`)
 set -e
 BIN=$1; DATA=$2; OUT=$3
@@ -16,5 +17,6 @@ for s in person-finder car-chaser; do
     for seed in $seeds; do
         run "$s" cropped "$seed"
         run "$s" whole "$seed" --no-crop
+        run "$s" whole-replay "$seed" --no-crop --replay 200
     done
 done

@@ -13,7 +13,7 @@ run() { # scenario name seed flags...
 }
 for s in person-finder car-chaser; do
     mkdir -p "$OUT/$s"
-    seeds="1 2 3 4 5"; [ "$s" = car-chaser ] && seeds="1 2 3"
+    seeds="1 2 3 4 5"
     for seed in $seeds; do
         run "$s" cropped "$seed"
         run "$s" whole "$seed" --no-crop

@@ -103,6 +103,20 @@ impl BBox {
     pub fn is_valid(&self) -> bool {
         [self.x, self.y, self.w, self.h].iter().all(|v| v.is_finite()) && self.w > 0.0 && self.h > 0.0
     }
+
+    /// True when every field is within `tolerance` of `other`'s (tests
+    /// compare computed boxes this way).
+    #[cfg(test)]
+    pub(crate) fn is_close(&self, other: &BBox, tolerance: f64) -> bool {
+        [
+            self.x - other.x,
+            self.y - other.y,
+            self.w - other.w,
+            self.h - other.h,
+        ]
+        .iter()
+        .all(|d| d.abs() < tolerance)
+    }
 }
 
 #[cfg(test)]

@@ -141,9 +141,6 @@ impl Tuning {
         if let Some(radius) = self.finest_window_radius {
             p.flow.finest_window_radius = (radius > 0).then_some(radius);
         }
-        if let Some(share) = self.min_found {
-            p.min_found = (share > 0.0).then_some(share);
-        }
         if let Some(side) = self.coarse_cell {
             p.flow.coarse_cell = (side > 0.0).then_some(side);
         }
@@ -174,6 +171,9 @@ impl Tuning {
         }
         if let Some(least) = self.redetect {
             p.redetect = (least > 0.0).then_some(least);
+        }
+        if let Some(share) = self.min_found {
+            p.min_found = (share > 0.0).then_some(share);
         }
         p
     }

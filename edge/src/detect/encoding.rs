@@ -135,18 +135,12 @@ mod tests {
         assert_eq!(coverage(&priors, &[]), None);
     }
 
-    fn close(a: &BBox, b: &BBox) -> bool {
-        [a.x - b.x, a.y - b.y, a.w - b.w, a.h - b.h]
-            .iter()
-            .all(|d| d.abs() < 1e-5)
-    }
-
     #[test]
     fn encode_decode_round_trip() {
         let priors = PriorConfig::ssd300().generate();
         let b = BBox::new(0.31, 0.12, 0.07, 0.22);
         for p in priors.iter().step_by(97) {
-            assert!(close(&decode(p, &encode(p, &b)), &b));
+            assert!(decode(p, &encode(p, &b)).is_close(&b, 1e-5));
         }
         // A box equal to its prior encodes to zero.
         let p = [0.4f32, 0.6, 0.2, 0.1];
@@ -175,8 +169,8 @@ mod tests {
         let targets = match_priors(&priors, &[big, tiny, BBox::new(0.0, 0.0, 0.0, 0.0)], MATCH_IOU);
         assert_eq!(targets.labels, [1, 1, 0, 1]);
         assert_eq!(targets.positives(), 3);
-        assert!(close(&decode(&priors[1], &targets.offsets[1]), &big));
-        assert!(close(&decode(&priors[3], &targets.offsets[3]), &tiny));
+        assert!(decode(&priors[1], &targets.offsets[1]).is_close(&big, 1e-5));
+        assert!(decode(&priors[3], &targets.offsets[3]).is_close(&tiny, 1e-5));
         assert_eq!(targets.offsets[2], [0.0; 4]);
         assert_eq!(match_priors(&priors, &[], MATCH_IOU).positives(), 0);
     }

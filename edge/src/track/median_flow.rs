@@ -828,12 +828,6 @@ mod tests {
         tracker
     }
 
-    fn close(a: &BBox, b: &BBox, tolerance: f64) -> bool {
-        [a.x - b.x, a.y - b.y, a.w - b.w, a.h - b.h]
-            .iter()
-            .all(|d| d.abs() < tolerance)
-    }
-
     #[test]
     fn search_spans_are_widened_to_what_the_pyramid_needs() {
         // Wide enough: unchanged, whole pixels.
@@ -855,7 +849,7 @@ mod tests {
             let (dx, dy) = (2.5 * step as f64, -1.5 * step as f64);
             let got = tracker.update(&textured(W, H, dx, dy, 1.0)).unwrap();
             let want = BBox::new(target.x + dx, target.y + dy, target.w, target.h);
-            assert!(close(&got, &want, 0.3), "step {step}: {got:?} vs {want:?}");
+            assert!(got.is_close(&want, 0.3), "step {step}: {got:?} vs {want:?}");
         }
     }
 
@@ -876,7 +870,7 @@ mod tests {
             tracker.reanchor(drifted)
         };
         let on = MedianFlowParams::default();
-        assert!(close(&corrected(on, &frame), &target, 1e-6));
+        assert!(corrected(on, &frame).is_close(&target, 1e-6));
         let off = MedianFlowParams { reanchor: None, ..on };
         assert_eq!(corrected(off, &frame), drifted);
         let flat = RgbImage::from_pixel(W, H, Rgb([128; 3]));
@@ -984,7 +978,7 @@ mod tests {
             "{failure:?}"
         );
         let got = tracker.update(&textured(W, H, 1.0, 0.0, 1.0)).unwrap();
-        assert!(close(&got, &BBox::new(71.0, 50.0, 40.0, 30.0), 0.3), "{got:?}");
+        assert!(got.is_close(&BBox::new(71.0, 50.0, 40.0, 30.0), 0.3), "{got:?}");
     }
 
     #[test]
@@ -1028,7 +1022,7 @@ mod tests {
             };
             let got = start(with_fallback, target).update(&jumped).unwrap();
             let want = BBox::new(target.x + dx, target.y - dx / 2.0, target.w, target.h);
-            assert!(close(&got, &want, 0.3), "{dx}: {got:?} vs {want:?}");
+            assert!(got.is_close(&want, 0.3), "{dx}: {got:?} vs {want:?}");
         }
     }
 
@@ -1058,9 +1052,9 @@ mod tests {
             tracker.update(&frame(-k, k / 2.0)).unwrap()
         };
         let sparse = run(None, Some(2));
-        assert!(!close(&sparse, &want, 10.0), "{sparse:?}");
+        assert!(!sparse.is_close(&want, 10.0), "{sparse:?}");
         let waited = run(Some(0.5), Some(2));
-        assert!(close(&waited, &want, 0.5), "{waited:?} vs {want:?}");
+        assert!(waited.is_close(&want, 0.5), "{waited:?} vs {want:?}");
         assert_eq!(run(Some(0.5), None), run(None, None));
     }
 
@@ -1087,7 +1081,7 @@ mod tests {
         };
         let got = start(redetecting, target).update(&jumped).unwrap();
         let want = BBox::new(target.x + 12.0, target.y - 8.0, target.w, target.h);
-        assert!(close(&got, &want, 0.01), "{got:?} vs {want:?}");
+        assert!(got.is_close(&want, 0.01), "{got:?} vs {want:?}");
         // A blank frame matches nothing.
         let blank = RgbImage::from_pixel(W, H, image::Rgb([90, 90, 90]));
         assert!(start(redetecting, target).update(&blank).is_err());
@@ -1118,7 +1112,7 @@ mod tests {
             assert!(lost.as_ref().is_err_and(TrackFailure::is_flow), "{k}: {lost:?}");
             let got = run(MedianFlowParams::default()).unwrap();
             let want = BBox::new(target.x - k, target.y + k / 2.0, target.w, target.h);
-            assert!(close(&got, &want, 1.0), "{k}: {got:?} vs {want:?}");
+            assert!(got.is_close(&want, 1.0), "{k}: {got:?} vs {want:?}");
         }
     }
 
@@ -1210,11 +1204,11 @@ mod tests {
             })
             .collect();
         assert!(
-            boxes[1].iter().zip(&boxes[0]).all(|(a, b)| close(a, b, 0.05)),
+            boxes[1].iter().zip(&boxes[0]).all(|(a, b)| a.is_close(b, 0.05)),
             "{boxes:?}"
         );
         assert!(
-            close(&boxes[1][1], &BBox::new(156.0, 124.0, 24.0, 20.0), 0.3),
+            boxes[1][1].is_close(&BBox::new(156.0, 124.0, 24.0, 20.0), 0.3),
             "{boxes:?}"
         );
     }

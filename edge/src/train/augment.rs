@@ -334,14 +334,8 @@ mod tests {
             let out = online(&sample(), 32, DuplicateView::Whole, &mut rng);
             assert_eq!(out.image.dimensions(), (32, 32));
             let b = out.boxes[0];
-            let near = |want: BBox| {
-                (b.x - want.x).abs() < 1e-9
-                    && (b.y - want.y).abs() < 1e-9
-                    && (b.w - want.w).abs() < 1e-9
-                    && (b.h - want.h).abs() < 1e-9
-            };
-            assert!(near(scaled) || near(mirrored), "{b:?}");
-            seen[usize::from(near(mirrored))] = true;
+            assert!(b.is_close(&scaled, 1e-9) || b.is_close(&mirrored, 1e-9), "{b:?}");
+            seen[usize::from(b.is_close(&mirrored, 1e-9))] = true;
         }
         // Cropped duplicates change the box's size.
         let sizes: Vec<f64> = (0..20)

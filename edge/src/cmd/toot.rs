@@ -10,7 +10,7 @@ use clickbait_edge::detect;
 use clickbait_edge::segment::{self, Segmenter};
 use clickbait_edge::sequence::Sequence;
 use clickbait_edge::toot::{rounds, Benchmark, Outcome, StartingWeights, Strategy, TestSet, TrainPhase};
-use clickbait_edge::train::augment::DuplicateView;
+use clickbait_edge::train::augment::{DuplicateAugment, DuplicateView};
 use clickbait_edge::train::{checkpoint, AdamParams, RoundNorm};
 use indicatif::ProgressBar;
 use std::ops::Range;
@@ -142,6 +142,11 @@ pub struct RunArgs {
     /// the target.
     #[arg(long)]
     no_crop: bool,
+    /// Beyond the paper: the duplicates' jitter also changes the colour of
+    /// the light (half the time), scaling red and blue by gains drawn from
+    /// 1 +- this each; 0 is the paper's jitter.
+    #[arg(long, default_value_t = 0.0, value_parser = light_jitter)]
+    light_jitter: f32,
     /// Beyond the paper: the tracking strategies start the tracker from a
     /// click's tight box (the segmented region grown 5 %) rather than from
     /// the box that trains, which the paper's post-processing enlarges by
@@ -190,10 +195,13 @@ impl RunArgs {
             start: StartingWeights::of(&pretrained, adam)?
                 .with_replay(self.replay)
                 .with_weight_average(self.average)
-                .with_duplicate_view(if self.no_crop {
-                    DuplicateView::Whole
-                } else {
-                    DuplicateView::Cropped
+                .with_duplicate_augment(DuplicateAugment {
+                    view: if self.no_crop {
+                        DuplicateView::Whole
+                    } else {
+                        DuplicateView::Cropped
+                    },
+                    light: self.light_jitter,
                 })
                 .with_round_norm(if self.batch_stats {
                     RoundNorm::Batch
@@ -387,6 +395,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 /// A `--average` decay: a number in `[0, 1)`.
+fn light_jitter(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(a) if (0.0..1.0).contains(&a) => Ok(a),
+        Ok(a) => Err(format!(
+            "{a} is outside [0, 1): the red and blue gains are drawn from 1 +- this"
+        )),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 fn average_decay(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(d) if (0.0..1.0).contains(&d) => Ok(d),

@@ -117,6 +117,7 @@ pub fn appearance(patch: RgbImage, rng: &mut impl Rng) -> RgbImage {
             image: patch,
             boxes: Vec::new(),
         },
+        0.0,
         rng,
     )
     .image;

@@ -33,7 +33,7 @@ pub const PRETRAIN_SHRINK: f64 = 0.25;
 /// The full pretraining augmentation: jitter, shrink to 1/4 with p = 0.5,
 /// crop, mirror.
 pub fn pretraining(sample: &Sample, rng: &mut impl Rng) -> Sample {
-    let mut s = photometric(sample.clone(), rng);
+    let mut s = photometric(sample.clone(), 0.0, rng);
     if rng.random_bool(0.5) {
         s = shrink_onto_canvas(&s, PRETRAIN_SHRINK, rng);
     }
@@ -56,14 +56,24 @@ pub enum DuplicateView {
     Whole,
 }
 
-/// The augmentation of the online batch's duplicates: cropped as `view`
-/// says, then scaled to `side` x `side` (the detector's input), then jitter
-/// and mirror. The jitter is a per-pixel map, so applying it after the crop
+/// How the online batch's two duplicates are augmented.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DuplicateAugment {
+    /// How much of its frame a duplicate shows.
+    pub view: DuplicateView,
+    /// Largest relative change of the light's red and blue gains in
+    /// [`photometric`]; 0, the paper's jitter, leaves the light's colour.
+    pub light: f32,
+}
+
+/// The augmentation of the online batch's duplicates: cropped as
+/// `augment.view` says, then scaled to `side` x `side` (the detector's
+/// input), then jitter (with `augment.light`) and mirror. The jitter is a per-pixel map, so applying it after the crop
 /// and the resize changes nothing but the number of pixels it runs on (a
 /// 720-line frame has 5.8 times as many as a 300-pixel input). The crop is
 /// read straight from `sample`'s pixels while scaling, never copied out.
-pub fn online(sample: &Sample, side: u32, view: DuplicateView, rng: &mut impl Rng) -> Sample {
-    let region = match view {
+pub fn online(sample: &Sample, side: u32, augment: DuplicateAugment, rng: &mut impl Rng) -> Sample {
+    let region = match augment.view {
         DuplicateView::Cropped => crop_region(sample, rng),
         DuplicateView::Whole => None,
     };
@@ -77,7 +87,7 @@ pub fn online(sample: &Sample, side: u32, view: DuplicateView, rng: &mut impl Rn
         }
         None => resized(sample, side),
     };
-    mirror(photometric(cropped, rng), rng)
+    mirror(photometric(cropped, augment.light, rng), rng)
 }
 
 /// `sample` scaled to `side` x `side`, its boxes with it.
@@ -188,8 +198,11 @@ pub fn shrink_onto_canvas(sample: &Sample, factor: f64, rng: &mut impl Rng) -> S
 
 /// SSD's photometric distortion: each of brightness (+-32), contrast
 /// (x 0.5..1.5), saturation (x 0.5..1.5) and hue (+-18 degrees) with p = 0.5.
-/// Boxes are unchanged; the pixels change in place.
-pub fn photometric(mut sample: Sample, rng: &mut impl Rng) -> Sample {
+/// With `light` > 0, beyond SSD, the colour of the light changes too (with
+/// p = 0.5): the red and blue channels are scaled by gains drawn from
+/// `1 +- light` each, green fixed, as a warmer or cooler sun or another
+/// white balance would. Boxes are unchanged; the pixels change in place.
+pub fn photometric(mut sample: Sample, light: f32, rng: &mut impl Rng) -> Sample {
     let mut maybe = |lo: f32, hi: f32, identity: f32| {
         if rng.random_bool(0.5) {
             rng.random_range(lo..hi)
@@ -201,8 +214,16 @@ pub fn photometric(mut sample: Sample, rng: &mut impl Rng) -> Sample {
     let contrast = maybe(0.5, 1.5, 1.0);
     let saturation = maybe(0.5, 1.5, 1.0);
     let (sin, cos) = maybe(-18.0, 18.0, 0.0).to_radians().sin_cos();
+    // Drawn only when asked for, so that `light` 0 draws the numbers SSD's
+    // jitter always drew.
+    let [red, blue] = if light > 0.0 && rng.random_bool(0.5) {
+        [(); 2].map(|()| rng.random_range(1.0 - light..1.0 + light))
+    } else {
+        [1.0; 2]
+    };
+    let gains = [red * contrast, contrast, blue * contrast];
     for p in sample.image.pixels_mut() {
-        let [r, g, b] = p.0.map(|c| c as f32 * contrast + brightness);
+        let [r, g, b] = [0, 1, 2].map(|c| f32::from(p.0[c]) * gains[c] + brightness);
         // Saturation and hue act on the chroma plane of YIQ: scale, rotate.
         let y = 0.299 * r + 0.587 * g + 0.114 * b;
         let (i, q) = (
@@ -315,15 +336,37 @@ mod tests {
             boxes: sample().boxes,
         };
         let changed = (0..10)
-            .filter(|_| photometric(s.clone(), &mut rng).image != s.image)
+            .filter(|_| photometric(s.clone(), 0.0, &mut rng).image != s.image)
             .count();
         assert!(changed >= 5, "{changed}");
-        assert_eq!(photometric(s.clone(), &mut rng).boxes, s.boxes);
+        assert_eq!(photometric(s.clone(), 0.0, &mut rng).boxes, s.boxes);
+    }
+
+    #[test]
+    fn only_the_light_jitter_tints_a_grey_image() {
+        // Brightness, contrast, saturation and hue keep grey grey; a
+        // coloured light does not.
+        let grey = Sample {
+            image: RgbImage::from_pixel(4, 4, Rgb([128, 128, 128])),
+            boxes: Vec::new(),
+        };
+        let tinted = |light: f32, rng: &mut ChaCha8Rng| {
+            let p = photometric(grey.clone(), light, rng).image.get_pixel(0, 0).0;
+            p[0] != p[1] || p[1] != p[2]
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        assert!((0..40).all(|_| !tinted(0.0, &mut rng)));
+        let n = (0..40).filter(|_| tinted(0.3, &mut rng)).count();
+        assert!((5..40).contains(&n), "{n} of 40 tinted");
     }
 
     #[test]
     fn whole_duplicates_keep_the_box_at_the_input_scale() {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let whole = DuplicateAugment {
+            view: DuplicateView::Whole,
+            light: 0.0,
+        };
         // 64 x 48 -> 32 x 32: the 10 x 16 box becomes 5 x 32/3, mirrored or not.
         let (scaled, mirrored) = (
             BBox::new(10.0, 10.0 * 2.0 / 3.0, 5.0, 16.0 * 2.0 / 3.0),
@@ -331,7 +374,7 @@ mod tests {
         );
         let mut seen = [false; 2];
         for _ in 0..20 {
-            let out = online(&sample(), 32, DuplicateView::Whole, &mut rng);
+            let out = online(&sample(), 32, whole, &mut rng);
             assert_eq!(out.image.dimensions(), (32, 32));
             let b = out.boxes[0];
             assert!(b.is_close(&scaled, 1e-9) || b.is_close(&mirrored, 1e-9), "{b:?}");
@@ -339,7 +382,7 @@ mod tests {
         }
         // Cropped duplicates change the box's size.
         let sizes: Vec<f64> = (0..20)
-            .map(|_| online(&sample(), 32, DuplicateView::Cropped, &mut rng).boxes[0].w)
+            .map(|_| online(&sample(), 32, DuplicateAugment::default(), &mut rng).boxes[0].w)
             .collect();
         assert_eq!(seen, [true, true]);
         assert!(sizes.iter().any(|&w| (w - 5.0).abs() > 0.5), "{sizes:?}");
@@ -348,11 +391,15 @@ mod tests {
     #[test]
     fn pipelines_keep_a_box_inside_the_image() {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let whole = DuplicateAugment {
+            view: DuplicateView::Whole,
+            light: 0.3,
+        };
         for _ in 0..20 {
             for out in [
                 pretraining(&sample(), &mut rng),
-                online(&sample(), 40, DuplicateView::Cropped, &mut rng),
-                online(&sample(), 40, DuplicateView::Whole, &mut rng),
+                online(&sample(), 40, DuplicateAugment::default(), &mut rng),
+                online(&sample(), 40, whole, &mut rng),
             ] {
                 let (w, h) = out.image.dimensions();
                 let b = out.boxes[0];

@@ -7,7 +7,7 @@
 //! round, it keeps using the previous snapshot until the new one is swapped in.
 
 use super::adam::{Adam, AdamParams};
-use super::augment::{self, DuplicateView, Sample};
+use super::augment::{self, DuplicateAugment, Sample};
 use super::average::WeightAverage;
 use super::replay::Reservoir;
 use crate::detect::detector::input_tensor;
@@ -36,8 +36,7 @@ pub fn dynamic_shrink(frame_width: u32, bbox: &BBox) -> f64 {
 /// The online batch of Section III-A: the raw frame, the frame shrunk by
 /// [`dynamic_shrink`] onto a mean-coloured canvas at a random spot, and one
 /// augmented ([`augment::online`]) duplicate of each, all at `side` x `side`
-/// (the detector's input), the duplicates showing as much of their frame as
-/// `view` says. The duplicates are cropped from the full resolution before
+/// (the detector's input), the duplicates augmented as `augment` says. The duplicates are cropped from the full resolution before
 /// they are scaled, so they keep its detail. With `past` (replay, see
 /// [`super::replay`]) the duplicates are augmented from those two earlier
 /// events instead.
@@ -45,7 +44,7 @@ pub fn online_batch(
     frame: &RgbImage,
     bbox: BBox,
     side: u32,
-    view: DuplicateView,
+    augment: DuplicateAugment,
     past: Option<[&Sample; 2]>,
     rng: &mut impl rand::Rng,
 ) -> [Sample; 4] {
@@ -56,8 +55,8 @@ pub fn online_batch(
     let shrunk = augment::shrink_onto_canvas(&raw, dynamic_shrink(frame.width(), &bbox), rng);
     let [a, b] = past.unwrap_or([&raw, &shrunk]);
     let (a_aug, b_aug) = (
-        augment::online(a, side, view, rng),
-        augment::online(b, side, view, rng),
+        augment::online(a, side, augment, rng),
+        augment::online(b, side, augment, rng),
     );
     [
         augment::resized(&raw, side),
@@ -83,8 +82,8 @@ pub struct Trainer {
     replay: Reservoir,
     /// How BatchNorm normalises in online rounds.
     round_norm: RoundNorm,
-    /// What the online batch's duplicates show of their frame.
-    duplicate_view: DuplicateView,
+    /// How the online batch's duplicates are augmented.
+    duplicate_augment: DuplicateAugment,
     /// The average of the rounds' weights that snapshots publish, if kept.
     average: Option<WeightAverage>,
 }
@@ -124,7 +123,7 @@ impl Trainer {
             rng: ChaCha8Rng::seed_from_u64(seed),
             replay: Reservoir::new(0),
             round_norm: RoundNorm::default(),
-            duplicate_view: DuplicateView::default(),
+            duplicate_augment: DuplicateAugment::default(),
             average: None,
         })
     }
@@ -135,10 +134,10 @@ impl Trainer {
         self
     }
 
-    /// The trainer with online batches whose duplicates show `view` of
-    /// their frame ([`online_batch`]).
-    pub fn with_duplicate_view(mut self, view: DuplicateView) -> Self {
-        self.duplicate_view = view;
+    /// The trainer with online batches whose duplicates are augmented as
+    /// `augment` says ([`online_batch`]).
+    pub fn with_duplicate_augment(mut self, augment: DuplicateAugment) -> Self {
+        self.duplicate_augment = augment;
         self
     }
 
@@ -275,7 +274,7 @@ impl Trainer {
             (Some(a), Some(b)) => Some([a, b]),
             _ => None,
         };
-        let batch = online_batch(frame, bbox, side, self.duplicate_view, past, rng);
+        let batch = online_batch(frame, bbox, side, self.duplicate_augment, past, rng);
         let loss = self.step_with(&batch, self.round_norm)?;
         let event = || Sample {
             image: frame.clone(),
@@ -357,7 +356,7 @@ mod tests {
         let frame = RgbImage::from_pixel(120, 120, image::Rgb([10, 200, 30]));
         let bbox = BBox::new(30.0, 40.0, 48.0, 24.0);
         // At the frame's own size the raw sample is the frame itself.
-        let batch = online_batch(&frame, bbox, 120, DuplicateView::Cropped, None, &mut rng);
+        let batch = online_batch(&frame, bbox, 120, DuplicateAugment::default(), None, &mut rng);
         assert_eq!(
             batch[0],
             Sample {
@@ -368,7 +367,7 @@ mod tests {
         // S = 10 * 48 / 120 = 4: the box shrinks to 12 x 6.
         assert_eq!((batch[1].boxes[0].w, batch[1].boxes[0].h), (12.0, 6.0));
         // At half the size every sample is scaled, boxes with it.
-        let batch = online_batch(&frame, bbox, 60, DuplicateView::Cropped, None, &mut rng);
+        let batch = online_batch(&frame, bbox, 60, DuplicateAugment::default(), None, &mut rng);
         assert_eq!(batch[0].boxes, [BBox::new(15.0, 20.0, 24.0, 12.0)]);
         assert_eq!((batch[1].boxes[0].w, batch[1].boxes[0].h), (6.0, 3.0));
         for s in &batch {
@@ -393,7 +392,7 @@ mod tests {
             &frame,
             BBox::new(30.0, 40.0, 48.0, 24.0),
             60,
-            DuplicateView::Cropped,
+            DuplicateAugment::default(),
             Some([&a, &b]),
             &mut rng,
         );

@@ -68,10 +68,11 @@ pub struct DuplicateAugment {
 
 /// The augmentation of the online batch's duplicates: cropped as
 /// `augment.view` says, then scaled to `side` x `side` (the detector's
-/// input), then jitter (with `augment.light`) and mirror. The jitter is a per-pixel map, so applying it after the crop
-/// and the resize changes nothing but the number of pixels it runs on (a
-/// 720-line frame has 5.8 times as many as a 300-pixel input). The crop is
-/// read straight from `sample`'s pixels while scaling, never copied out.
+/// input), then jitter (with `augment.light`) and mirror. The jitter is a
+/// per-pixel map, so applying it after the crop and the resize changes
+/// nothing but the number of pixels it runs on (a 720-line frame has 5.8
+/// times as many as a 300-pixel input). The crop is read straight from
+/// `sample`'s pixels while scaling, never copied out.
 pub fn online(sample: &Sample, side: u32, augment: DuplicateAugment, rng: &mut impl Rng) -> Sample {
     let region = match augment.view {
         DuplicateView::Cropped => crop_region(sample, rng),

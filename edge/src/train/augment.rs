@@ -361,13 +361,18 @@ mod tests {
         assert!((5..40).contains(&n), "{n} of 40 tinted");
     }
 
+    /// Whole-frame duplicates with a light jitter of `light`.
+    fn whole(light: f32) -> DuplicateAugment {
+        DuplicateAugment {
+            view: DuplicateView::Whole,
+            light,
+        }
+    }
+
     #[test]
     fn whole_duplicates_keep_the_box_at_the_input_scale() {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
-        let whole = DuplicateAugment {
-            view: DuplicateView::Whole,
-            light: 0.0,
-        };
+        let whole = whole(0.0);
         // 64 x 48 -> 32 x 32: the 10 x 16 box becomes 5 x 32/3, mirrored or not.
         let (scaled, mirrored) = (
             BBox::new(10.0, 10.0 * 2.0 / 3.0, 5.0, 16.0 * 2.0 / 3.0),
@@ -392,10 +397,7 @@ mod tests {
     #[test]
     fn pipelines_keep_a_box_inside_the_image() {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
-        let whole = DuplicateAugment {
-            view: DuplicateView::Whole,
-            light: 0.3,
-        };
+        let whole = whole(0.3);
         for _ in 0..20 {
             for out in [
                 pretraining(&sample(), &mut rng),

@@ -36,8 +36,9 @@ pub fn dynamic_shrink(frame_width: u32, bbox: &BBox) -> f64 {
 /// The online batch of Section III-A: the raw frame, the frame shrunk by
 /// [`dynamic_shrink`] onto a mean-coloured canvas at a random spot, and one
 /// augmented ([`augment::online`]) duplicate of each, all at `side` x `side`
-/// (the detector's input), the duplicates augmented as `augment` says. The duplicates are cropped from the full resolution before
-/// they are scaled, so they keep its detail. With `past` (replay, see
+/// (the detector's input), the duplicates augmented as `augment` says.
+/// Cropped duplicates are cut from the full resolution before they are
+/// scaled, so they keep its detail. With `past` (replay, see
 /// [`super::replay`]) the duplicates are augmented from those two earlier
 /// events instead.
 pub fn online_batch(

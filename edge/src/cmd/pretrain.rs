@@ -52,6 +52,10 @@ struct DetectorArgs {
     /// Seed of the scenes and the augmentation.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Also jitter the colour of the light: half the time red and blue are
+    /// scaled by gains drawn from 1 +- this (0: SSD's jitter alone).
+    #[arg(long, default_value_t = 0.0, value_parser = super::toot::light_jitter)]
+    light_jitter: f32,
     /// Write a checkpoint every this many steps (and at the end).
     #[arg(long, default_value_t = 250)]
     checkpoint_every: u64,
@@ -127,6 +131,11 @@ fn detector(args: DetectorArgs) -> anyhow::Result<()> {
         .voc
         .as_ref()
         .map_or(String::new(), |d| format!(" --voc {}", d.display()));
+    let light_note = if args.light_jitter > 0.0 {
+        format!(" --light-jitter {}", args.light_jitter)
+    } else {
+        String::new()
+    };
     let init_note = args
         .init
         .as_ref()
@@ -136,10 +145,11 @@ fn detector(args: DetectorArgs) -> anyhow::Result<()> {
         batch: args.batch,
         scene_size: args.scene_size,
         voc,
+        light: args.light_jitter,
     };
     let start = trainer.adam().steps();
     let command = format!(
-        "clickbait-edge pretrain detector --model {config} --steps {} --batch {} --lr {} --scene-size {} --seed {}{voc_note}{init_note}",
+        "clickbait-edge pretrain detector --model {config} --steps {} --batch {} --lr {} --scene-size {} --seed {}{light_note}{voc_note}{init_note}",
         args.steps, args.batch, args.lr, args.scene_size, args.seed
     );
     let source = match earlier {

@@ -409,7 +409,7 @@ fn average_decay(s: &str) -> Result<f64, String> {
 }
 
 /// A `--light-jitter` amplitude: a number in `[0, 1)`.
-fn light_jitter(s: &str) -> Result<f32, String> {
+pub(super) fn light_jitter(s: &str) -> Result<f32, String> {
     unit_fraction(s, "the red and blue gains are drawn from 1 +- this").map(|a| a as f32)
 }
 

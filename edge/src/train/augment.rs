@@ -30,10 +30,10 @@ const CROP_TRIES: usize = 50;
 /// The pretraining shrink factor and its probability.
 pub const PRETRAIN_SHRINK: f64 = 0.25;
 
-/// The full pretraining augmentation: jitter, shrink to 1/4 with p = 0.5,
-/// crop, mirror.
-pub fn pretraining(sample: &Sample, rng: &mut impl Rng) -> Sample {
-    let mut s = photometric(sample.clone(), 0.0, rng);
+/// The full pretraining augmentation: jitter (with `light`, as
+/// [`photometric`]'s), shrink to 1/4 with p = 0.5, crop, mirror.
+pub fn pretraining(sample: &Sample, light: f32, rng: &mut impl Rng) -> Sample {
+    let mut s = photometric(sample.clone(), light, rng);
     if rng.random_bool(0.5) {
         s = shrink_onto_canvas(&s, PRETRAIN_SHRINK, rng);
     }
@@ -400,7 +400,7 @@ mod tests {
         let whole = whole(0.3);
         for _ in 0..20 {
             for out in [
-                pretraining(&sample(), &mut rng),
+                pretraining(&sample(), 0.3, &mut rng),
                 online(&sample(), 40, DuplicateAugment::default(), &mut rng),
                 online(&sample(), 40, whole, &mut rng),
             ] {

@@ -23,6 +23,9 @@ pub struct PretrainData {
     pub scene_size: u32,
     /// VOC images, which then fill the second half of every batch.
     pub voc: Option<VocSet>,
+    /// Largest relative change of the light's red and blue gains in the
+    /// jitter ([`augment::photometric`]); 0 is the paper's jitter.
+    pub light: f32,
 }
 
 impl PretrainData {
@@ -54,7 +57,7 @@ impl PretrainData {
                     Some(voc) if i >= rendered => voc.sample(index as usize)?,
                     _ => self.scene(index),
                 };
-                Ok(augment::pretraining(&sample, &mut rng))
+                Ok(augment::pretraining(&sample, self.light, &mut rng))
             })
             .collect()
     }
@@ -65,17 +68,25 @@ mod tests {
     use super::*;
 
     #[test]
-    fn batches_are_reproducible_and_hold_boxes() {
+    fn batches_are_reproducible_and_hold_boxes_with_or_without_the_light() {
         let data = PretrainData {
             seed: 3,
             batch: 2,
             scene_size: 64,
             voc: None,
+            light: 0.0,
         };
         let (a, b) = (data.batch(5).unwrap(), data.batch(5).unwrap());
         assert_eq!(a, b);
         assert_ne!(a, data.batch(6).unwrap());
-        for s in &a {
+        let lit = PretrainData {
+            light: 0.3,
+            ..data.clone()
+        };
+        let tinted = lit.batch(5).unwrap();
+        assert_eq!(tinted, lit.batch(5).unwrap());
+        assert_ne!(a, tinted);
+        for s in a.iter().chain(&tinted) {
             let (w, h) = s.image.dimensions();
             for bx in &s.boxes {
                 assert!(bx.is_valid() && bx.right() <= w as f64 + 1e-9 && bx.bottom() <= h as f64 + 1e-9);

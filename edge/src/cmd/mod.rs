@@ -5,6 +5,7 @@ pub mod bench;
 mod bench_ops;
 pub mod detect;
 pub mod inspect;
+mod parse;
 pub mod pretrain;
 pub mod pretrain_segmenter;
 pub mod progress;

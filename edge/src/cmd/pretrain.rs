@@ -54,7 +54,7 @@ struct DetectorArgs {
     seed: u64,
     /// Also jitter the colour of the light: half the time red and blue are
     /// scaled by gains drawn from 1 +- this (0: SSD's jitter alone).
-    #[arg(long, default_value_t = 0.0, value_parser = super::toot::light_jitter)]
+    #[arg(long, default_value_t = 0.0, value_parser = super::parse::light_jitter)]
     light_jitter: f32,
     /// Write a checkpoint every this many steps (and at the end).
     #[arg(long, default_value_t = 250)]

@@ -130,7 +130,7 @@ pub struct RunArgs {
     /// exponential moving average of the rounds' weights that keeps this
     /// share of itself per round (e.g. 0.98: about the last 50 rounds);
     /// without it, the raw weights of the last round.
-    #[arg(long, value_parser = average_decay)]
+    #[arg(long, value_parser = super::parse::average_decay)]
     average: Option<f64>,
     /// BatchNorm on each round's batch statistics (training mode, updating
     /// the running ones) instead of the pretrained statistics, fixed.
@@ -145,7 +145,7 @@ pub struct RunArgs {
     /// Beyond the paper: the duplicates' jitter also changes the colour of
     /// the light (half the time), scaling red and blue by gains drawn from
     /// 1 +- this each; 0 is the paper's jitter.
-    #[arg(long, default_value_t = 0.0, value_parser = light_jitter)]
+    #[arg(long, default_value_t = 0.0, value_parser = super::parse::light_jitter)]
     light_jitter: f32,
     /// Beyond the paper: the tracking strategies start the tracker from a
     /// click's tight box (the segmented region grown 5 %) rather than from
@@ -391,41 +391,5 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             coverage.map_or("-".into(), |c| format!("{:.0} %", 100.0 * c)),
         );
         Ok(())
-    }
-}
-
-/// A number in `[0, 1)`; `meaning` says in the error what it is.
-fn unit_fraction(s: &str, meaning: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(x) if (0.0..1.0).contains(&x) => Ok(x),
-        Ok(x) => Err(format!("{x} is outside [0, 1): {meaning}")),
-        Err(e) => Err(e.to_string()),
-    }
-}
-
-/// A `--average` decay: a number in `[0, 1)`.
-fn average_decay(s: &str) -> Result<f64, String> {
-    unit_fraction(s, "the average keeps this share of itself per round")
-}
-
-/// A `--light-jitter` amplitude: a number in `[0, 1)`.
-pub(super) fn light_jitter(s: &str) -> Result<f32, String> {
-    unit_fraction(s, "the red and blue gains are drawn from 1 +- this").map(|a| a as f32)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::{average_decay, light_jitter};
-
-    #[test]
-    fn fractions_outside_zero_to_one_are_refused_with_their_meaning() {
-        assert_eq!(light_jitter("0.2"), Ok(0.2));
-        assert_eq!(average_decay("0"), Ok(0.0));
-        for bad in ["1", "-0.1", "1.5"] {
-            let e = light_jitter(bad).unwrap_err();
-            assert!(e.contains("outside [0, 1)") && e.contains("red and blue"), "{e}");
-            assert!(average_decay(bad).unwrap_err().contains("share of itself"));
-        }
-        assert!(light_jitter("a fifth").is_err());
     }
 }

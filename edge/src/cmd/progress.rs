@@ -19,8 +19,12 @@ pub fn bar(len: u64, template: &str) -> anyhow::Result<ProgressBar> {
 /// [`bar`] for a resumed run with `done` of its `len` steps behind it: its
 /// rate and ETA count only the steps from here (indicatif would take the
 /// jump to `done` for work done in no time). It is hidden until then, so
-/// that not even its first line shows that rate.
+/// that not even its first line shows that rate, and stays hidden when no
+/// step is left: a finished bar would show only that rate and no message.
 pub fn resumed_bar(len: u64, done: u64, template: &str) -> anyhow::Result<ProgressBar> {
+    if done >= len {
+        return Ok(ProgressBar::hidden());
+    }
     let bar = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::hidden())
         .with_style(ProgressStyle::with_template(template)?);
     bar.set_position(done);

@@ -1,12 +1,13 @@
 #!/usr/bin/env python3
-"""The light SSD (`ssd-light`) in PyTorch, timed like `clickbait-edge bench`.
+"""The light SSD (`ssd-light-fine`, the default) in PyTorch, timed like `clickbait-edge bench`.
 
-    python3 bench/ssd_torch.py [--threads 2] [--iters 10] [--json] [--model ssd300-vgg16]
+    python3 bench/ssd_torch.py [--threads 2] [--iters 10] [--json] [--model ssd-light|ssd300-vgg16]
 
-Builds the same network as `SsdConfig::Light` in edge/src/detect/ssd.rs (same
-layers, channels, heads and 8732 default boxes; its parameter count and
-multiply-adds are printed to check against the bench's `params` and
-`gmacs_per_image`) and times, on the CPU with `--threads` threads:
+Builds the same network as `SsdConfig::LightFine` (or `--model ssd-light`:
+`SsdConfig::Light`) in edge/src/detect/ssd.rs (same layers, channels, heads
+and 31 232 or 8732 default boxes; its parameter count and multiply-adds are
+printed to check against the bench's `params` and `gmacs_per_image`) and
+times, on the CPU with `--threads` threads:
 
 - `infer_ms`: one 300x300 image, eval mode, forward + softmax (with
   `--model ssd300-vgg16`, VGG16-SSD300's, whose convolutions have biases
@@ -49,6 +50,8 @@ LIGHT = [
     ("conv", 64, 1, 1, 0), ("conv", 128, 3, 1, 0), "source",  # 3
     ("conv", 64, 1, 1, 0), ("conv", 128, 3, 1, 0), "source",  # 1
 ]
+# SsdConfig::LightFine: Light with one more 75 x 75 step that feeds heads.
+LIGHT_FINE = LIGHT[:2] + [("conv", 32, 3, 1, 1), "source"] + LIGHT[2:]
 # The backbone of SsdConfig::Ssd300Vgg16: ("conv", out, kernel, stride,
 # padding, dilation) with a bias and ReLU (no BatchNorm), ("pool", kernel,
 # stride, padding, ceil), "source", or "source-l2" (conv4_3's source, L2
@@ -67,13 +70,16 @@ def _vgg16():
 
 
 VGG16 = _vgg16()
-# Default boxes per cell of each source (SSD300's: ratios {2} or {2, 3}).
+# Default boxes per cell of each source (SSD300's: ratios {2} or {2, 3});
+# the finer map's first source has 4.
 BOXES = [4, 6, 6, 6, 4, 4]
+MODELS = {"ssd-light-fine": (LIGHT_FINE, [4] + BOXES), "ssd-light": (LIGHT, BOXES), "ssd300-vgg16": (VGG16, BOXES)}
 CLASSES = 2
 
 
-def build(torch, spec=LIGHT):
-    """The SSD of `spec`: LIGHT (convolutions with BatchNorm) or VGG16 (with biases)."""
+def build(torch, spec=LIGHT, boxes_per_source=BOXES):
+    """The SSD of `spec`, with `boxes_per_source` default boxes per cell:
+    LIGHT or LIGHT_FINE (convolutions with BatchNorm) or VGG16 (with biases)."""
     nn = torch.nn
 
     class L2Norm(nn.Module):
@@ -94,7 +100,7 @@ def build(torch, spec=LIGHT):
             channels = 3
             for layer in spec:
                 if layer in ("source", "source-l2"):
-                    boxes = BOXES[len(self.loc)]
+                    boxes = boxes_per_source[len(self.loc)]
                     self.loc.append(nn.Conv2d(channels, boxes * 4, 3, padding=1))
                     self.conf.append(nn.Conv2d(channels, boxes * CLASSES, 3, padding=1))
                     self.layers.append(L2Norm(channels) if layer == "source-l2" else nn.Identity())
@@ -102,7 +108,7 @@ def build(torch, spec=LIGHT):
                 elif layer[0] == "pool":
                     _, k, s, p, ceil = layer
                     self.layers.append(nn.MaxPool2d(k, s, p, ceil_mode=ceil))
-                elif spec is LIGHT:
+                elif spec is not VGG16:
                     _, out, k, s, p = layer
                     self.layers.append(nn.Sequential(
                         nn.Conv2d(channels, out, k, s, p, bias=False), nn.BatchNorm2d(out), nn.ReLU()))
@@ -248,7 +254,7 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--iters", type=int, default=10)
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--model", choices=["ssd-light", "ssd300-vgg16"], default="ssd-light",
+    ap.add_argument("--model", choices=list(MODELS), default="ssd-light-fine",
                     help="ssd300-vgg16: inference only, as `clickbait-edge bench --model ssd300-vgg16 --infer-only`")
     ap.add_argument("--ops", action="store_true", help="time each operation alone, next to clickbait-edge bench --ops")
     ap.add_argument("--bin", type=Path, default=ROOT / "target" / "release" / "clickbait-edge",
@@ -274,7 +280,7 @@ def main():
         return
 
     torch.manual_seed(0)
-    model = build(torch, VGG16 if args.model == "ssd300-vgg16" else LIGHT)
+    model = build(torch, *MODELS[args.model])
     params = sum(p.numel() for p in model.parameters())
     gmacs = macs(model, torch) / 1e9
 
@@ -298,9 +304,11 @@ def main():
         return
 
     batch = torch.randn(4, 3, 300, 300)
-    labels = torch.zeros(4, 8732, dtype=torch.long)
-    labels[:, torch.randint(0, 8732, (8,))] = 1
-    loc_t = torch.randn(4, 8732, 4)
+    with torch.no_grad():
+        priors = model(frame)[0].shape[1]
+    labels = torch.zeros(4, priors, dtype=torch.long)
+    labels[:, torch.randint(0, priors, (8,))] = 1
+    loc_t = torch.randn(4, priors, 4)
     adam = torch.optim.Adam(model.parameters(), lr=5e-4, betas=(0.9, 0.999), eps=1e-8)
     model.train()
 

@@ -19,7 +19,7 @@ use std::time::Instant;
 #[derive(clap::Args)]
 pub struct Args {
     /// Detector configuration: ssd-light, ssd-light-600, ssd-light-fine, ssd300-vgg16 or ssd-tiny.
-    #[arg(long, default_value = "ssd-light")]
+    #[arg(long, default_value_t = super::DEFAULT_MODEL)]
     model: SsdConfig,
     /// Device: cpu or cuda.
     #[arg(long, default_value = "cpu")]

@@ -15,7 +15,7 @@ pub struct Args {
     #[arg(long)]
     seq: PathBuf,
     /// Checkpoint (`NAME.safetensors` with its `NAME.json` sidecar); the
-    /// shipped light weights by default.
+    /// shipped default weights (`models/ssd-light-fine.safetensors`) by default.
     #[arg(long)]
     weights: Option<PathBuf>,
     /// Detections CSV to write (`frame,score,x,y,w,h`).

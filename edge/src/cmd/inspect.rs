@@ -17,7 +17,7 @@ pub struct Args {
     /// Detector whose default boxes the targets are held against
     /// (`prior_coverage`: the share of targets one of its boxes fits at
     /// SSD's matching IoU 0.5, frames resized to its input).
-    #[arg(long, default_value = "ssd-light")]
+    #[arg(long, default_value_t = super::DEFAULT_MODEL)]
     model: SsdConfig,
     /// Print one JSON object instead of text.
     #[arg(long)]

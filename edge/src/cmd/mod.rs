@@ -15,6 +15,8 @@ pub mod toot;
 pub mod toot_compare;
 pub mod track;
 
+use clickbait_edge::detect::SsdConfig;
+
 /// Prints `value` as the single JSON object a `--json` command writes to stdout.
 pub fn print_json(value: &serde_json::Value) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string(value)?);
@@ -31,8 +33,15 @@ pub fn create_parent(file: &std::path::Path) -> anyhow::Result<()> {
     }
 }
 
-/// The light detector's weights shipped with the repository.
-pub const DEFAULT_DETECTOR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/ssd-light.safetensors");
+/// The detector configuration the shipped default weights are of: the light
+/// SSD with a finer map, whose default boxes reach the small targets.
+pub const DEFAULT_MODEL: SsdConfig = SsdConfig::LightFine;
+
+/// The default detector's weights shipped with the repository.
+pub const DEFAULT_DETECTOR: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../models/ssd-light-fine.safetensors"
+);
 
 /// The detector checkpoint to use: `weights`, or the shipped one, which must
 /// exist (it is made by pretraining, and the error says so).
@@ -40,7 +49,8 @@ pub fn detector_weights(weights: Option<std::path::PathBuf>) -> anyhow::Result<s
     let path = weights.unwrap_or_else(|| DEFAULT_DETECTOR.into());
     if !path.exists() && path == std::path::Path::new(DEFAULT_DETECTOR) {
         anyhow::bail!(
-            "no shipped detector weights at {} (made by `clickbait-edge pretrain detector --out {}`); pass --weights FILE",
+            "no shipped detector weights at {} (made by `clickbait-edge pretrain detector --model {DEFAULT_MODEL} \
+             --init models/ssd-light.safetensors --out CKPT --ship {}`); pass --weights FILE",
             path.display(),
             path.display()
         );

@@ -111,8 +111,8 @@ pub struct RunArgs {
     /// default 25, or 4 with `--quick`.
     #[arg(long)]
     eval_every: Option<usize>,
-    /// Detector checkpoint every run starts from; the shipped light weights
-    /// by default.
+    /// Detector checkpoint every run starts from; the shipped default weights
+    /// (`models/ssd-light-fine.safetensors`) by default.
     #[arg(long)]
     weights: Option<PathBuf>,
     /// Segmenter weights; the shipped ones by default.

@@ -26,3 +26,5 @@ for r in 1 2; do for m in ssd-light ssd-light-fine; do ./cb bench --model $m --i
 # same on the same renders with the old default weights (docs/toot/runs1-light-s31/).
 ./cb toot-compare --runs 1 --out toot
 ./cb toot-compare --runs 1 --data data --weights $REPO/models/ssd-light.safetensors --out tc1-light
+# Every strategy with replay, one run (docs/toot/runs1-replay-s31/).
+./cb toot-compare --runs 1 --data data --replay 200 --out tc1-replay

@@ -57,3 +57,17 @@ pub fn detector_weights(weights: Option<std::path::PathBuf>) -> anyhow::Result<s
     }
     Ok(path)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{DEFAULT_DETECTOR, DEFAULT_MODEL};
+    use clickbait_edge::train::checkpoint;
+
+    /// `bench` and `inspect` take [`DEFAULT_MODEL`] without loading weights,
+    /// so it must name the configuration the shipped default weights are of.
+    #[test]
+    fn the_default_model_is_the_default_weights_configuration() {
+        let metadata = checkpoint::read_metadata(DEFAULT_DETECTOR.as_ref()).expect("shipped sidecar");
+        assert_eq!(metadata.config, DEFAULT_MODEL.name());
+    }
+}

@@ -1,6 +1,13 @@
 //! SSD's MultiBox loss: smooth L1 on the matched priors' offsets plus softmax
 //! cross-entropy on the matched priors and the hardest negatives (3 per
 //! positive), the sum divided by the number of matched priors.
+//!
+//! Two forms with the same mining: [`multibox_loss`] on candle's graph, for
+//! any device, and [`multibox_gradients`], the loss and its gradients
+//! written out on the host, for the CPU training step
+//! ([`super::Ssd::loss_and_gradients`]), where candle's graph of some twenty
+//! elementwise ops over every prior cost more than the convolutions of the
+//! heads that feed it.
 
 use super::encoding::Targets;
 use candle_core::{Result, Tensor, D};
@@ -14,36 +21,24 @@ pub const NEGATIVES_PER_POSITIVE: usize = 3;
 pub fn multibox_loss(loc: &Tensor, conf: &Tensor, targets: &[Targets]) -> Result<Tensor> {
     let (n, p, _) = conf.dims3()?;
     let device = conf.device();
-    let labels: Vec<u32> = targets.iter().flat_map(|t| t.labels.iter().copied()).collect();
+    let labels_host = flat_labels(targets, n, p)?;
     let offsets: Vec<f32> = targets
         .iter()
         .flat_map(|t| t.offsets.iter().flatten().copied())
         .collect();
-    if labels.len() != n * p {
-        candle_core::bail!(
-            "multibox_loss: {} targets for {n} x {p} predictions",
-            labels.len()
-        );
-    }
-    let positive: Vec<f32> = labels.iter().map(|&l| f32::from(u8::from(l > 0))).collect();
+    let positive: Vec<f32> = labels_host.iter().map(|&l| f32::from(u8::from(l > 0))).collect();
     let positives = positive.iter().sum::<f32>();
-    let labels = Tensor::from_vec(labels, (n, p, 1), device)?;
+    let labels = Tensor::from_vec(labels_host.clone(), (n, p, 1), device)?;
     let offsets = Tensor::from_vec(offsets, (n, p, 4), device)?;
 
     // Per-prior cross-entropy (N, P): log-sum-exp minus the true class logit.
     let ce = (conf.log_sum_exp(D::Minus1)? - conf.gather(&labels, D::Minus1)?.squeeze(D::Minus1)?)?;
     // Mining needs a sort per image: on the host, from a detached copy.
     let ce_host: Vec<f32> = ce.detach().flatten_all()?.to_vec1()?;
-    let mut selected = positive.clone();
-    for (image, ce_image) in ce_host.chunks(p).enumerate() {
-        let mask = &mut selected[image * p..(image + 1) * p];
-        let pos = mask.iter().filter(|&&m| m > 0.0).count();
-        let mut negatives: Vec<usize> = (0..p).filter(|&i| mask[i] == 0.0).collect();
-        negatives.sort_by(|&a, &b| ce_image[b].total_cmp(&ce_image[a]));
-        for &i in negatives.iter().take(NEGATIVES_PER_POSITIVE * pos) {
-            mask[i] = 1.0;
-        }
-    }
+    let selected: Vec<f32> = mine(&labels_host, &ce_host, p)
+        .into_iter()
+        .map(|s| f32::from(u8::from(s)))
+        .collect();
     let selected = Tensor::from_vec(selected, (n, p), device)?.to_dtype(ce.dtype())?;
     let conf_loss = (ce * selected)?.sum_all()?;
 
@@ -52,6 +47,126 @@ pub fn multibox_loss(loc: &Tensor, conf: &Tensor, targets: &[Targets]) -> Result
         .broadcast_mul(&positive)?
         .sum_all()?;
     (loc_loss + conf_loss)? / f64::from(positives.max(1.0))
+}
+
+/// The MultiBox loss of a batch and its gradients, from [`multibox_gradients`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct LossGradients {
+    /// The loss, as [`multibox_loss`] gives it.
+    pub loss: f32,
+    /// Its gradient by the offsets, (N, P, 4) row-major.
+    pub loc: Vec<f32>,
+    /// Its gradient by the class logits, (N, P, C) row-major.
+    pub conf: Vec<f32>,
+}
+
+/// [`multibox_loss`] and its gradients, computed on the host: `loc` holds the
+/// (N, P, 4) offsets and `conf` the (N, P, `classes`) logits, row-major, of
+/// the N images of `targets`.
+pub fn multibox_gradients(
+    loc: &[f32],
+    conf: &[f32],
+    classes: usize,
+    targets: &[Targets],
+) -> Result<LossGradients> {
+    let n = targets.len();
+    let p = conf.len() / (n * classes).max(1);
+    let labels = flat_labels(targets, n, p)?;
+    if conf.len() != n * p * classes || loc.len() != n * p * 4 {
+        candle_core::bail!(
+            "multibox_gradients: {} offsets and {} logits for {n} images of {p} priors and {classes} classes",
+            loc.len(),
+            conf.len()
+        );
+    }
+    if let Some(&label) = labels.iter().find(|&&l| l as usize >= classes) {
+        candle_core::bail!("multibox_gradients: label {label} for {classes} classes");
+    }
+    // Per prior: the cross-entropy, and in `dconf` first the softmax, then
+    // its gradient `softmax - one_hot(label)`.
+    let mut dconf = vec![0f32; conf.len()];
+    let mut ce = vec![0f32; n * p];
+    for (((logits, grad), &label), ce) in conf
+        .chunks_exact(classes)
+        .zip(dconf.chunks_exact_mut(classes))
+        .zip(&labels)
+        .zip(&mut ce)
+    {
+        let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let mut sum = 0f32;
+        for (g, &z) in grad.iter_mut().zip(logits) {
+            *g = (z - max).exp();
+            sum += *g;
+        }
+        *ce = sum.ln() + max - logits[label as usize];
+        grad.iter_mut().for_each(|g| *g /= sum);
+        grad[label as usize] -= 1.0;
+    }
+    let selected = mine(&labels, &ce, p);
+    let positives = labels.iter().filter(|&&l| l > 0).count();
+    let norm = 1.0 / positives.max(1) as f32;
+    let mut total = 0f64;
+    for ((grad, &ce), &selected) in dconf.chunks_exact_mut(classes).zip(&ce).zip(&selected) {
+        if selected {
+            total += f64::from(ce);
+            grad.iter_mut().for_each(|g| *g *= norm);
+        } else {
+            grad.fill(0.0);
+        }
+    }
+    let mut dloc = vec![0f32; loc.len()];
+    let offsets = targets.iter().flat_map(|t| &t.offsets);
+    for (((grad, predicted), target), &label) in dloc
+        .chunks_exact_mut(4)
+        .zip(loc.chunks_exact(4))
+        .zip(offsets)
+        .zip(&labels)
+    {
+        if label == 0 {
+            continue;
+        }
+        for ((g, &x), &t) in grad.iter_mut().zip(predicted).zip(target) {
+            let d = x - t;
+            let a = d.abs();
+            total += f64::from(if a < 1.0 { 0.5 * d * d } else { a - 0.5 });
+            *g = d.clamp(-1.0, 1.0) * norm;
+        }
+    }
+    Ok(LossGradients {
+        loss: (total * f64::from(norm)) as f32,
+        loc: dloc,
+        conf: dconf,
+    })
+}
+
+/// The labels of `targets`, image after image, checked to be `n` images of `p` priors.
+fn flat_labels(targets: &[Targets], n: usize, p: usize) -> Result<Vec<u32>> {
+    let labels: Vec<u32> = targets.iter().flat_map(|t| t.labels.iter().copied()).collect();
+    if targets.len() != n || labels.len() != n * p {
+        candle_core::bail!(
+            "multibox loss: {} targets of {} priors for {n} x {p} predictions",
+            targets.len(),
+            labels.len()
+        );
+    }
+    Ok(labels)
+}
+
+/// Which priors the confidence loss counts, for images of `p` priors: the
+/// positives (`labels` > 0) and, per image, the [`NEGATIVES_PER_POSITIVE`]
+/// negatives per positive with the highest cross-entropy `ce` (ties to the
+/// earlier prior).
+fn mine(labels: &[u32], ce: &[f32], p: usize) -> Vec<bool> {
+    let mut selected: Vec<bool> = labels.iter().map(|&l| l > 0).collect();
+    for (mask, ce_image) in selected.chunks_mut(p).zip(ce.chunks(p)) {
+        let pos = mask.iter().filter(|&&m| m).count();
+        let mut negatives: Vec<usize> = (0..p).filter(|&i| !mask[i]).collect();
+        negatives.sort_by(|&a, &b| ce_image[b].total_cmp(&ce_image[a]));
+        for &i in negatives.iter().take(NEGATIVES_PER_POSITIVE * pos) {
+            mask[i] = true;
+        }
+    }
+    selected
 }
 
 /// Elementwise smooth L1 (Huber with delta 1): `0.5 d^2` for `|d| < 1`, else
@@ -92,11 +207,81 @@ mod tests {
             &[[[0f32, 0.0], [0.0, 0.0], [0.0, 1.0], [0.0, 2.0], [0.0, 3.0]]],
             &dev,
         )?;
-        let loss = multibox_loss(&loc, &conf, &[targets])?.to_scalar::<f32>()?;
+        let targets = [targets];
+        let loss = multibox_loss(&loc, &conf, &targets)?.to_scalar::<f32>()?;
         let ce = |z: f32| (1.0 + z.exp()).ln(); // -log softmax of a logit 0 vs z
         let want = (0.125 + 1.5) + ce(0.0) + ce(1.0) + ce(2.0) + ce(3.0);
         assert!((loss - want).abs() < 1e-5, "{loss} vs {want}");
+        let host = multibox_gradients(
+            &loc.flatten_all()?.to_vec1()?,
+            &conf.flatten_all()?.to_vec1()?,
+            2,
+            &targets,
+        )?;
+        assert!((host.loss - want).abs() < 1e-5, "{} vs {want}", host.loss);
+        // The easiest negative (logits 0, 0) is not mined: no gradient reaches it.
+        assert_eq!(host.conf[2..4], [0.0, 0.0]);
+        // Offsets: d = -0.5 inside the quadratic zone, d = -2 clipped to -1.
+        assert_eq!(host.loc[..4], [-0.5, 0.0, 0.0, -1.0]);
         Ok(())
+    }
+
+    #[test]
+    fn host_gradients_match_candle_s_backward_pass() -> Result<()> {
+        let dev = Device::Cpu;
+        let (n, p) = (3, 40);
+        // Image 0 has no positive, image 1 one, image 2 several: mining keeps 0, 3 and 15 negatives.
+        let targets: Vec<Targets> = [vec![], vec![7], vec![0, 1, 2, 20, 39]]
+            .into_iter()
+            .enumerate()
+            .map(|(image, positives)| {
+                let mut t = Targets {
+                    labels: vec![0; p],
+                    offsets: vec![[0.0; 4]; p],
+                };
+                for (k, &i) in positives.iter().enumerate() {
+                    t.labels[i] = 1;
+                    let v = (image + k) as f32;
+                    t.offsets[i] = [0.3 * v, -1.5, 0.2, 2.0 - v];
+                }
+                t
+            })
+            .collect();
+        let loc = candle_core::Var::from_tensor(&Tensor::randn(0f32, 1.5, (n, p, 4), &dev)?)?;
+        let conf = candle_core::Var::from_tensor(&Tensor::randn(0f32, 2.0, (n, p, 2), &dev)?)?;
+        let reference = multibox_loss(&loc, &conf, &targets)?;
+        let grads = reference.backward()?;
+        let host = multibox_gradients(
+            &loc.flatten_all()?.to_vec1()?,
+            &conf.flatten_all()?.to_vec1()?,
+            2,
+            &targets,
+        )?;
+        let want = reference.to_scalar::<f32>()?;
+        assert!(
+            (host.loss - want).abs() < 1e-5 * want.max(1.0),
+            "{} vs {want}",
+            host.loss
+        );
+        for (got, var, what) in [(&host.loc, &loc, "loc"), (&host.conf, &conf, "conf")] {
+            let want: Vec<f32> = grads.get(var).expect("a gradient").flatten_all()?.to_vec1()?;
+            for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert!((g - w).abs() < 1e-5, "{what}[{i}]: {g} vs {w}");
+            }
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn host_gradients_refuse_mismatched_shapes() {
+        let targets = vec![Targets {
+            labels: vec![0, 1],
+            offsets: vec![[0.0; 4]; 2],
+        }];
+        assert!(multibox_gradients(&[0.0; 8], &[0.0; 4], 2, &targets).is_ok());
+        assert!(multibox_gradients(&[0.0; 4], &[0.0; 4], 2, &targets).is_err());
+        assert!(multibox_gradients(&[0.0; 8], &[0.0; 6], 2, &targets).is_err());
+        assert!(multibox_gradients(&[0.0; 8], &[0.0; 2], 1, &targets).is_err());
     }
 
     /// A two-layer stand-in for SSD on a 32 x 32 input: one 8 x 8 map, 4 boxes per cell.

@@ -339,6 +339,17 @@ struct Head {
 }
 
 impl Head {
+    /// The box filters above the class filters, as one convolution's weights
+    /// (A (4 + classes), C, 3, 3) and biases.
+    fn stacked(&self) -> Result<(Tensor, Option<Tensor>)> {
+        let weight = Tensor::cat(&[&self.loc.weight, &self.conf.weight], 0)?;
+        let bias = match (&self.loc.bias, &self.conf.bias) {
+            (Some(loc), Some(conf)) => Some(Tensor::cat(&[loc, conf], 0)?),
+            _ => None,
+        };
+        Ok((weight, bias))
+    }
+
     /// `x` (N, C, H, W) -> offsets (N, H W A, 4) and logits (N, H W A, classes),
     /// in the priors' order: row, column, box.
     ///
@@ -347,11 +358,7 @@ impl Head {
     /// output channels rather than 4 A and A classes).
     fn forward(&self, x: &Tensor, pass: Pass) -> Result<(Tensor, Tensor)> {
         let n = x.dim(0)?;
-        let weight = Tensor::cat(&[&self.loc.weight, &self.conf.weight], 0)?;
-        let bias = match (&self.loc.bias, &self.conf.bias) {
-            (Some(loc), Some(conf)) => Some(Tensor::cat(&[loc, conf], 0)?),
-            _ => None,
-        };
+        let (weight, bias) = self.stacked()?;
         let g = self.loc.geometry;
         let y = match pass {
             Pass::Graph { .. } => ops::conv2d(x, &weight, bias.as_ref(), g)?,

@@ -24,7 +24,7 @@
 //!
 //! The convolution and BatchNorm gradients can also be had directly
 //! ([`conv2d::conv2d_gradients`], [`batch_norm::batch_norm_untracked`]), for
-//! the SSD's hand-written backward pass through its backbone
+//! the SSD's hand-written backward pass through its heads and backbone
 //! ([`crate::detect::Ssd::loss_and_gradients`]).
 
 pub mod adam;

@@ -12,7 +12,6 @@ use super::average::WeightAverage;
 use super::replay::Reservoir;
 use crate::detect::detector::input_tensor;
 use crate::detect::encoding::{match_priors, MATCH_IOU};
-use crate::detect::loss::multibox_loss;
 use crate::detect::priors::Prior;
 use crate::detect::{Detector, Ssd, SsdConfig};
 use crate::geometry::BBox;
@@ -256,11 +255,8 @@ impl Trainer {
             })
             .collect();
         let ssd = &self.ssd;
-        let (loss, grads) = kernels::on_pool(|| {
-            ssd.loss_and_gradients(&x, norm == RoundNorm::Batch, |loc, conf| {
-                multibox_loss(loc, conf, &targets)
-            })
-        })?;
+        let (loss, grads) =
+            kernels::on_pool(|| ssd.loss_and_gradients(&x, norm == RoundNorm::Batch, &targets))?;
         self.adam.step(&grads)?;
         loss.to_scalar::<f32>()
     }

@@ -28,7 +28,7 @@ pub fn multibox_loss(loc: &Tensor, conf: &Tensor, targets: &[Targets]) -> Result
         .collect();
     let positive: Vec<f32> = labels_host.iter().map(|&l| f32::from(u8::from(l > 0))).collect();
     let positives = positive.iter().sum::<f32>();
-    let labels = Tensor::from_vec(labels_host.clone(), (n, p, 1), device)?;
+    let labels = Tensor::from_slice(&labels_host, (n, p, 1), device)?;
     let offsets = Tensor::from_vec(offsets, (n, p, 4), device)?;
 
     // Per-prior cross-entropy (N, P): log-sum-exp minus the true class logit.

@@ -18,7 +18,7 @@ use std::time::Instant;
 /// Arguments of `bench`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Detector configuration: ssd-light, ssd-light-600, ssd-light-fine, ssd300-vgg16 or ssd-tiny.
+    /// Detector configuration: ssd-light, ssd-light-600, ssd-light-fine, ssd-light-fine-600, ssd300-vgg16 or ssd-tiny.
     #[arg(long, default_value_t = super::DEFAULT_MODEL)]
     model: SsdConfig,
     /// Device: cpu or cuda.

@@ -34,7 +34,7 @@ struct DetectorArgs {
     /// `NAME.adam.safetensors`).
     #[arg(long)]
     out: PathBuf,
-    /// Detector configuration: ssd-light, ssd-light-600, ssd-light-fine, ssd300-vgg16 or ssd-tiny.
+    /// Detector configuration: ssd-light, ssd-light-600, ssd-light-fine, ssd-light-fine-600, ssd300-vgg16 or ssd-tiny.
     #[arg(long, default_value = "ssd-light")]
     model: SsdConfig,
     /// Total optimizer steps (a resumed run counts the steps already done).

@@ -2,7 +2,8 @@
 //! file under `nohup`, CI) the bar's line is printed plainly at most every
 //! [`LOG_EVERY`], so that a long run still says how far it is.
 
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle, TermLike};
+use indicatif::{HumanDuration, ProgressBar, ProgressDrawTarget, ProgressState, ProgressStyle, TermLike};
+use std::fmt;
 use std::io::{IsTerminal, Write};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -12,8 +13,24 @@ pub const LOG_EVERY: Duration = Duration::from_secs(30);
 
 /// A bar of `len` steps drawn with `template` (indicatif's syntax) on stderr.
 pub fn bar(len: u64, template: &str) -> anyhow::Result<ProgressBar> {
-    Ok(ProgressBar::with_draw_target(Some(len), stderr_target())
-        .with_style(ProgressStyle::with_template(template)?))
+    Ok(ProgressBar::with_draw_target(Some(len), stderr_target()).with_style(style(template, 0)?))
+}
+
+/// `template` with `{eta}` from the mean rate since the bar started, the
+/// first `from` steps (done before it) excluded. indicatif's own estimate
+/// weights the last few seconds, so one long step (toot's evaluation of
+/// the test phase between two frames) made it read hours or days.
+fn style(template: &str, from: u64) -> anyhow::Result<ProgressStyle> {
+    let eta = move |state: &ProgressState, w: &mut dyn fmt::Write| {
+        let done = state.pos().saturating_sub(from);
+        let left = state.len().unwrap_or(0).saturating_sub(state.pos());
+        if done > 0 {
+            let eta = state.elapsed().mul_f64(left as f64 / done as f64);
+            // A bar's text has nowhere to report a formatting error.
+            let _ = write!(w, "{:#}", HumanDuration(eta));
+        }
+    };
+    Ok(ProgressStyle::with_template(template)?.with_key("eta", eta))
 }
 
 /// [`bar`] for a resumed run with `done` of its `len` steps behind it: its
@@ -26,9 +43,9 @@ pub fn resumed_bar(len: u64, done: u64, template: &str) -> anyhow::Result<Progre
         return Ok(ProgressBar::hidden());
     }
     let bar = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::hidden())
-        .with_style(ProgressStyle::with_template(template)?);
+        .with_style(style(template, done)?);
     bar.set_position(done);
-    bar.reset_eta();
+    bar.reset_elapsed();
     bar.set_draw_target(stderr_target());
     Ok(bar)
 }

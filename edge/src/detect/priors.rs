@@ -76,6 +76,23 @@ impl PriorConfig {
         config
     }
 
+    /// These boxes for the same layers on an input `factor` times the side
+    /// they were designed for, whose maps have the sides `sizes`: every box
+    /// keeps its size in input pixels (a `1 / factor` fraction of the
+    /// input), so weights trained for the smaller input keep their meaning.
+    ///
+    /// # Panics
+    /// When `sizes` has not one side per map.
+    pub fn on_larger_input(mut self, factor: f64, sizes: &[usize]) -> Self {
+        assert_eq!(sizes.len(), self.layers.len(), "one side per map");
+        for (layer, &size) in self.layers.iter_mut().zip(sizes) {
+            layer.size = size;
+            layer.scale /= factor;
+            layer.next_scale /= factor;
+        }
+        self
+    }
+
     /// SSD300's six maps and ratios with box sizes `sizes` (pixels of a 300 px
     /// input; the last one only sets the extra square box of the last map).
     fn ssd300_maps(sizes: [f64; 7]) -> Self {

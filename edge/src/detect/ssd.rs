@@ -13,6 +13,8 @@
 //!   stride-2 convolution in front, for targets too small at 300 px;
 //! - `ssd-light-fine`: the same stack with a seventh, finer map (75 x 75,
 //!   boxes from 6 px) for targets smaller than its smallest boxes;
+//! - `ssd-light-fine-600`: `ssd-light-fine`'s layers on a 600 px input, the
+//!   same weights at twice the resolution;
 //! - `ssd-tiny`: some 40 thousand parameters on a 96 px input, for tests and
 //!   smoke runs of the training loop, never for results.
 
@@ -56,6 +58,25 @@ pub enum Layer {
         /// Normalise before the heads.
         l2norm: bool,
     },
+}
+
+impl Layer {
+    /// Side of this step's output for an input of side `n`.
+    fn output_side(&self, n: usize) -> usize {
+        match *self {
+            Layer::Conv { geometry, .. } => geometry.output_size(n),
+            Layer::Pool {
+                kernel,
+                stride,
+                padding,
+                ceil,
+            } => {
+                let span = n + 2 * padding - kernel;
+                span / stride + 1 + usize::from(ceil && span % stride != 0)
+            }
+            Layer::Source { .. } => n,
+        }
+    }
 }
 
 /// A `k x k` convolution with ReLU, stride `s`, padding `p`.
@@ -109,6 +130,14 @@ pub enum SsdConfig {
     /// 5-10 px at the 300 px input, which Light's smallest, 12 px boxes fit
     /// at an IoU of 0.25 at best. 3.6 times the default boxes.
     LightFine,
+    /// [`SsdConfig::LightFine`]'s layers, unchanged, on a 600 x 600 input:
+    /// every map has twice the side (150 x 150 the finest, at stride 4) and
+    /// every default box the same size in input pixels
+    /// ([`PriorConfig::on_larger_input`]), so LightFine's weights keep their
+    /// meaning and see each target twice as large: a 10-15 px target of a
+    /// 720 px frame is 8-12 px here, 4-6 px at 300. Four times the
+    /// multiply-adds and the default boxes.
+    LightFine600,
     /// A toy for tests and `--quick` smoke runs: 96 x 96 input, five
     /// stride-2 convolutions of 8 to 32 channels with BatchNorm, three maps
     /// (12, 6, 3) with the SSD paper's regular default boxes. It exercises
@@ -119,11 +148,12 @@ pub enum SsdConfig {
 
 impl SsdConfig {
     /// Every configuration.
-    pub const ALL: [SsdConfig; 5] = [
+    pub const ALL: [SsdConfig; 6] = [
         SsdConfig::Ssd300Vgg16,
         SsdConfig::Light,
         SsdConfig::Light600,
         SsdConfig::LightFine,
+        SsdConfig::LightFine600,
         SsdConfig::Tiny,
     ];
 
@@ -134,6 +164,7 @@ impl SsdConfig {
             SsdConfig::Light => "ssd-light",
             SsdConfig::Light600 => "ssd-light-600",
             SsdConfig::LightFine => "ssd-light-fine",
+            SsdConfig::LightFine600 => "ssd-light-fine-600",
             SsdConfig::Tiny => "ssd-tiny",
         }
     }
@@ -147,7 +178,7 @@ impl SsdConfig {
     pub fn input_size(&self) -> usize {
         match self {
             SsdConfig::Ssd300Vgg16 | SsdConfig::Light | SsdConfig::LightFine => 300,
-            SsdConfig::Light600 => 600,
+            SsdConfig::Light600 | SsdConfig::LightFine600 => 600,
             SsdConfig::Tiny => 96,
         }
     }
@@ -158,8 +189,27 @@ impl SsdConfig {
             SsdConfig::Ssd300Vgg16 => PriorConfig::ssd300(),
             SsdConfig::Light | SsdConfig::Light600 => PriorConfig::small_targets(),
             SsdConfig::LightFine => PriorConfig::fine_targets(),
+            SsdConfig::LightFine600 => {
+                let designed = SsdConfig::LightFine.input_size();
+                PriorConfig::fine_targets()
+                    .on_larger_input((self.input_size() / designed) as f64, &self.source_sides())
+            }
             SsdConfig::Tiny => PriorConfig::regular(&TINY_MAPS, 0.2, 0.9),
         }
+    }
+
+    /// Side of each source's feature map, in source order, as the layers
+    /// give it for [`SsdConfig::input_size`].
+    pub fn source_sides(&self) -> Vec<usize> {
+        let mut side = self.input_size();
+        let mut sides = Vec::new();
+        for layer in self.layers() {
+            side = layer.output_side(side);
+            if matches!(layer, Layer::Source { .. }) {
+                sides.push(side);
+            }
+        }
+        sides
     }
 
     /// The backbone, input to last source.
@@ -208,14 +258,14 @@ impl SsdConfig {
                 l.extend([conv(128, 1, 1, 0, false), conv(256, 3, 1, 0, false), SOURCE]);
                 l
             }
-            SsdConfig::Light | SsdConfig::Light600 | SsdConfig::LightFine => {
+            SsdConfig::Light | SsdConfig::Light600 | SsdConfig::LightFine | SsdConfig::LightFine600 => {
                 let c = |out, s| conv(out, 3, s, 1, true);
                 let mut l = match self {
                     SsdConfig::Light600 => vec![c(16, 2)], // 600 -> 300
                     _ => vec![],
                 };
                 l.extend([c(16, 2), c(32, 2)]); // 300 -> 150 -> 75
-                if *self == SsdConfig::LightFine {
+                if matches!(self, SsdConfig::LightFine | SsdConfig::LightFine600) {
                     l.extend([c(32, 1), SOURCE]); // 75
                 }
                 l.extend([c(64, 2), c(64, 1), c(64, 1), SOURCE]); // 38
@@ -512,27 +562,20 @@ impl Ssd {
         let conv_macs =
             |cin: usize, cout: usize, k: usize, side: usize| (side * side * cout * cin * k * k) as u64;
         for layer in config.layers() {
+            let side = layer.output_side(n);
             match layer {
                 Layer::Conv { out, geometry, .. } => {
-                    n = geometry.output_size(n);
-                    total += conv_macs(c, out, geometry.kernel, n);
+                    total += conv_macs(c, out, geometry.kernel, side);
                     c = out;
                 }
-                Layer::Pool {
-                    kernel,
-                    stride,
-                    padding,
-                    ceil,
-                } => {
-                    let span = n + 2 * padding - kernel;
-                    n = span / stride + 1 + usize::from(ceil && span % stride != 0);
-                }
+                Layer::Pool { .. } => {}
                 Layer::Source { .. } => {
                     let boxes = priors.layers[sources].boxes_per_cell();
-                    total += conv_macs(c, boxes * (4 + NUM_CLASSES), 3, n);
+                    total += conv_macs(c, boxes * (4 + NUM_CLASSES), 3, side);
                     sources += 1;
                 }
             }
+            n = side;
         }
         total
     }
@@ -606,6 +649,27 @@ mod tests {
             assert_eq!(conf.dims(), [1, priors, NUM_CLASSES]);
         }
         assert_eq!(SsdConfig::Light600.priors(), SsdConfig::Light.priors());
+        Ok(())
+    }
+
+    #[test]
+    fn light_fine_600_is_light_fine_at_twice_the_resolution() -> Result<()> {
+        let (fine, big) = (SsdConfig::LightFine, SsdConfig::LightFine600);
+        assert_eq!(big.layers(), fine.layers());
+        assert_eq!(fine.source_sides(), [75, 38, 19, 10, 5, 3, 1]);
+        assert_eq!(big.source_sides(), [150, 75, 38, 19, 10, 8, 6]);
+        // Each map's boxes keep their size in input pixels.
+        for (a, b) in fine.priors().layers.iter().zip(&big.priors().layers) {
+            assert!((a.scale * 300.0 - b.scale * 600.0).abs() < 1e-9);
+            assert!((a.next_scale * 300.0 - b.next_scale * 600.0).abs() < 1e-9);
+            assert_eq!(a.ratios, b.ratios);
+        }
+        let dev = Device::Cpu;
+        let ssd = Ssd::new(VarBuilder::from_varmap(&VarMap::new(), DType::F32, &dev), big)?;
+        let (loc, conf) = ssd.infer(&Tensor::randn(0f32, 1.0, (1, 3, 600, 600), &dev)?)?;
+        let priors = big.priors().count();
+        assert_eq!(loc.dims(), [1, priors, 4]);
+        assert_eq!(conf.dims(), [1, priors, NUM_CLASSES]);
         Ok(())
     }
 

@@ -190,9 +190,8 @@ impl SsdConfig {
             SsdConfig::Light | SsdConfig::Light600 => PriorConfig::small_targets(),
             SsdConfig::LightFine => PriorConfig::fine_targets(),
             SsdConfig::LightFine600 => {
-                let designed = SsdConfig::LightFine.input_size();
-                PriorConfig::fine_targets()
-                    .on_larger_input((self.input_size() / designed) as f64, &self.source_sides())
+                let factor = self.input_size() as f64 / SsdConfig::LightFine.input_size() as f64;
+                PriorConfig::fine_targets().on_larger_input(factor, &self.source_sides())
             }
             SsdConfig::Tiny => PriorConfig::regular(&TINY_MAPS, 0.2, 0.9),
         }

@@ -22,6 +22,7 @@ mod gradients;
 
 use super::ops::{self, ConvGeometry};
 use super::priors::PriorConfig;
+use crate::kernels::max_pool::PoolGeometry;
 use candle_core::{Module, Result, Tensor};
 use candle_nn::{BatchNorm, VarBuilder};
 
@@ -70,10 +71,14 @@ impl Layer {
                 stride,
                 padding,
                 ceil,
-            } => {
-                let span = n + 2 * padding - kernel;
-                span / stride + 1 + usize::from(ceil && span % stride != 0)
+            } => PoolGeometry {
+                kernel,
+                stride,
+                padding,
+                ceil,
             }
+            .output_size(n)
+            .expect("every configuration's pooling windows fit its maps"),
             Layer::Source { .. } => n,
         }
     }

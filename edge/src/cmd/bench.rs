@@ -6,7 +6,7 @@ use clickbait_edge::geometry::BBox;
 use clickbait_edge::kernels;
 use clickbait_edge::segment::DEFAULT_WEIGHTS;
 use clickbait_edge::track::{MedianFlow, MedianFlowParams, Tracker};
-use clickbait_edge::train::augment::DuplicateAugment;
+use clickbait_edge::train::augment::BatchAugment;
 use clickbait_edge::train::online::online_batch;
 use clickbait_edge::train::{AdamParams, RoundNorm, Trainer};
 use image::{Rgb, RgbImage};
@@ -136,21 +136,14 @@ fn measure(args: Args) -> anyhow::Result<()> {
         .map(|(_, dims)| dims.iter().product::<usize>())
         .sum();
     let batch_ms = median_ms(args.iters, || {
-        online_batch(&frame, target, side, DuplicateAugment::default(), None, &mut rng);
+        online_batch(&frame, target, side, BatchAugment::default(), None, &mut rng);
         Ok(())
     })?;
     // The same from a 720-line frame, as rounds on the scenarios' frames.
     let big = texture(720, &mut rng);
     let big_target = BBox::new(288.0, 216.0, 108.0, 72.0);
     let batch_720_ms = median_ms(args.iters, || {
-        online_batch(
-            &big,
-            big_target,
-            side,
-            DuplicateAugment::default(),
-            None,
-            &mut rng,
-        );
+        online_batch(&big, big_target, side, BatchAugment::default(), None, &mut rng);
         Ok(())
     })?;
     let train_step = (!args.infer_only)

@@ -10,7 +10,7 @@ use clickbait_edge::detect;
 use clickbait_edge::segment::{self, Segmenter};
 use clickbait_edge::sequence::Sequence;
 use clickbait_edge::toot::{rounds, Benchmark, Outcome, StartingWeights, Strategy, TestSet, TrainPhase};
-use clickbait_edge::train::augment::{DuplicateAugment, DuplicateView};
+use clickbait_edge::train::augment::{BatchAugment, DuplicateView};
 use clickbait_edge::train::{checkpoint, AdamParams, RoundNorm};
 use indicatif::ProgressBar;
 use std::ops::Range;
@@ -147,6 +147,12 @@ pub struct RunArgs {
     /// 1 +- this each; 0 is the paper's jitter.
     #[arg(long, default_value_t = 0.0, value_parser = super::parse::light_jitter)]
     light_jitter: f32,
+    /// Beyond the paper: this many decoys on the batch's shrunk copy, each
+    /// a copy of the target in another colour (its hue turned by 90 to 180
+    /// degrees) where nothing is labelled, so the rounds learn the target's
+    /// colour along with its shape; 0 is the paper's batch.
+    #[arg(long, default_value_t = 0)]
+    decoys: usize,
     /// Beyond the paper: the tracking strategies start the tracker from a
     /// click's tight box (the segmented region grown 5 %) rather than from
     /// the box that trains, which the paper's post-processing enlarges by
@@ -195,13 +201,14 @@ impl RunArgs {
             start: StartingWeights::of(&pretrained, adam)?
                 .with_replay(self.replay)
                 .with_weight_average(self.average)
-                .with_duplicate_augment(DuplicateAugment {
+                .with_batch_augment(BatchAugment {
                     view: if self.no_crop {
                         DuplicateView::Whole
                     } else {
                         DuplicateView::Cropped
                     },
                     light: self.light_jitter,
+                    decoys: self.decoys,
                 })
                 .with_round_norm(if self.batch_stats {
                     RoundNorm::Batch

@@ -15,7 +15,7 @@ use crate::detect::{Detector, SsdConfig};
 use crate::engine::{ClickSegmenter, Counters, Engine, Extensions};
 use crate::sequence::Sequence;
 use crate::track::{MedianFlow, MedianFlowParams};
-use crate::train::augment::DuplicateAugment;
+use crate::train::augment::BatchAugment;
 use crate::train::{AdamParams, RoundNorm, Trainer};
 use candle_core::{Device, Tensor};
 use serde::Serialize;
@@ -31,7 +31,7 @@ pub struct StartingWeights {
     adam: AdamParams,
     replay: usize,
     round_norm: RoundNorm,
-    duplicate_augment: DuplicateAugment,
+    batch_augment: BatchAugment,
     average: Option<f64>,
 }
 
@@ -46,7 +46,7 @@ impl StartingWeights {
             adam,
             replay: 0,
             round_norm: RoundNorm::default(),
-            duplicate_augment: DuplicateAugment::default(),
+            batch_augment: BatchAugment::default(),
             average: None,
         })
     }
@@ -60,11 +60,11 @@ impl StartingWeights {
         }
     }
 
-    /// The same, with online batches whose duplicates are augmented as
-    /// `augment` says ([`Trainer::with_duplicate_augment`]).
-    pub fn with_duplicate_augment(self, augment: DuplicateAugment) -> Self {
+    /// The same, with online batches augmented beyond the raw frame as
+    /// `augment` says ([`Trainer::with_batch_augment`]).
+    pub fn with_batch_augment(self, augment: BatchAugment) -> Self {
         Self {
-            duplicate_augment: augment,
+            batch_augment: augment,
             ..self
         }
     }
@@ -97,7 +97,7 @@ impl StartingWeights {
         let mut trainer = Trainer::new(self.config, &self.device, self.adam, seed)?
             .with_replay(self.replay)
             .with_round_norm(self.round_norm)
-            .with_duplicate_augment(self.duplicate_augment);
+            .with_batch_augment(self.batch_augment);
         trainer.set_weights(&self.weights)?;
         trainer.with_weight_average(self.average)
     }

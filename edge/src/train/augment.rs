@@ -56,14 +56,19 @@ pub enum DuplicateView {
     Whole,
 }
 
-/// How the online batch's two duplicates are augmented.
+/// How the online batch is augmented beyond its raw frame; the default is
+/// the paper's batch.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct DuplicateAugment {
+pub struct BatchAugment {
     /// How much of its frame a duplicate shows.
     pub view: DuplicateView,
-    /// Largest relative change of the light's red and blue gains in
-    /// [`photometric`]; 0, the paper's jitter, leaves the light's colour.
+    /// Largest relative change of the light's red and blue gains in the
+    /// duplicates' [`photometric`] jitter; 0, the paper's jitter, leaves the
+    /// light's colour.
     pub light: f32,
+    /// Decoys pasted onto the shrunk copy ([`paste_decoys`]); 0 is the
+    /// paper's batch.
+    pub decoys: usize,
 }
 
 /// The augmentation of the online batch's duplicates: cropped as
@@ -73,7 +78,7 @@ pub struct DuplicateAugment {
 /// nothing but the number of pixels it runs on (a 720-line frame has 5.8
 /// times as many as a 300-pixel input). The crop is read straight from
 /// `sample`'s pixels while scaling, never copied out.
-pub fn online(sample: &Sample, side: u32, augment: DuplicateAugment, rng: &mut impl Rng) -> Sample {
+pub fn online(sample: &Sample, side: u32, augment: BatchAugment, rng: &mut impl Rng) -> Sample {
     let region = match augment.view {
         DuplicateView::Cropped => crop_region(sample, rng),
         DuplicateView::Whole => None,
@@ -197,6 +202,98 @@ pub fn shrink_onto_canvas(sample: &Sample, factor: f64, rng: &mut impl Rng) -> S
     Sample { image: canvas, boxes }
 }
 
+/// Smallest hue rotation of a decoy, in degrees of YIQ's chroma plane (a
+/// quarter turn: orange becomes green or violet, blue becomes orange or
+/// green), far outside the ±18 degrees of [`photometric`]'s jitter, so a decoy
+/// is never a colour the jitter gives the target itself.
+pub const DECOY_MIN_HUE: f32 = 90.0;
+
+/// Tries at placing a decoy clear of the target before it is left out.
+const DECOY_TRIES: usize = 20;
+
+/// Beyond the paper: pastes `count` decoys onto `sample`, each a copy of the
+/// target cut from `frame` at `bbox`, its hue rotated by a random angle of
+/// [`DECOY_MIN_HUE`] to 180 degrees either way, scaled to the size of
+/// `sample`'s first box (the target there) and placed where it does not
+/// touch that box. The boxes are unchanged, so the decoys are background:
+/// the rounds learn that the target's shape in another colour is not the
+/// target, which the frames themselves seldom show (a blue car with the
+/// target's stripes, a red roof of its size). A decoy as large as the image
+/// is left out.
+pub fn paste_decoys(sample: &mut Sample, frame: &RgbImage, bbox: BBox, count: usize, rng: &mut impl Rng) {
+    let Some(&target) = sample.boxes.first() else {
+        return;
+    };
+    let (w, h) = sample.image.dimensions();
+    let (dw, dh) = ((target.w.round() as u32).max(1), (target.h.round() as u32).max(1));
+    if dw >= w || dh >= h {
+        return;
+    }
+    for _ in 0..count {
+        let spot = (0..DECOY_TRIES)
+            .map(|_| (rng.random_range(0..=w - dw), rng.random_range(0..=h - dh)))
+            .find(|&(x, y)| {
+                BBox::new(x as f64, y as f64, dw as f64, dh as f64)
+                    .intersection(&target)
+                    .is_none()
+            });
+        let Some((x, y)) = spot else { continue };
+        let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+        let hue = ColourMap::hue_rotation(sign * rng.random_range(DECOY_MIN_HUE..=180.0));
+        let mut decoy = resize::rgb_region(frame, bbox, dw, dh);
+        decoy.pixels_mut().for_each(|p| p.0 = hue.apply(p.0));
+        imageops::replace(&mut sample.image, &decoy, x.into(), y.into());
+    }
+}
+
+/// A per-pixel colour change: channel gains and a brightness offset, then
+/// saturation and hue on the chroma plane of YIQ (scale, rotate).
+struct ColourMap {
+    gains: [f32; 3],
+    brightness: f32,
+    saturation: f32,
+    /// Sine and cosine of the hue rotation.
+    sin: f32,
+    cos: f32,
+}
+
+impl ColourMap {
+    /// A rotation of the hue by `degrees` alone.
+    fn hue_rotation(degrees: f32) -> Self {
+        let (sin, cos) = degrees.to_radians().sin_cos();
+        Self {
+            gains: [1.0; 3],
+            brightness: 0.0,
+            saturation: 1.0,
+            sin,
+            cos,
+        }
+    }
+
+    fn apply(&self, pixel: [u8; 3]) -> [u8; 3] {
+        let Self {
+            gains,
+            brightness,
+            saturation,
+            sin,
+            cos,
+        } = *self;
+        let [r, g, b] = [0, 1, 2].map(|c| f32::from(pixel[c]) * gains[c] + brightness);
+        let y = 0.299 * r + 0.587 * g + 0.114 * b;
+        let (i, q) = (
+            0.596 * r - 0.274 * g - 0.322 * b,
+            0.211 * r - 0.523 * g + 0.312 * b,
+        );
+        let (i, q) = (saturation * (i * cos - q * sin), saturation * (i * sin + q * cos));
+        [
+            y + 0.956 * i + 0.621 * q,
+            y - 0.272 * i - 0.647 * q,
+            y - 1.106 * i + 1.703 * q,
+        ]
+        .map(rounded_byte)
+    }
+}
+
 /// SSD's photometric distortion: each of brightness (+-32), contrast
 /// (x 0.5..1.5), saturation (x 0.5..1.5) and hue (+-18 degrees) with p = 0.5.
 /// With `light` > 0, beyond SSD, the colour of the light changes too (with
@@ -222,23 +319,14 @@ pub fn photometric(mut sample: Sample, light: f32, rng: &mut impl Rng) -> Sample
     } else {
         [1.0; 2]
     };
-    let gains = [red * contrast, contrast, blue * contrast];
-    for p in sample.image.pixels_mut() {
-        let [r, g, b] = [0, 1, 2].map(|c| f32::from(p.0[c]) * gains[c] + brightness);
-        // Saturation and hue act on the chroma plane of YIQ: scale, rotate.
-        let y = 0.299 * r + 0.587 * g + 0.114 * b;
-        let (i, q) = (
-            0.596 * r - 0.274 * g - 0.322 * b,
-            0.211 * r - 0.523 * g + 0.312 * b,
-        );
-        let (i, q) = (saturation * (i * cos - q * sin), saturation * (i * sin + q * cos));
-        let rgb = [
-            y + 0.956 * i + 0.621 * q,
-            y - 0.272 * i - 0.647 * q,
-            y - 1.106 * i + 1.703 * q,
-        ];
-        p.0 = rgb.map(rounded_byte);
-    }
+    let map = ColourMap {
+        gains: [red * contrast, contrast, blue * contrast],
+        brightness,
+        saturation,
+        sin,
+        cos,
+    };
+    sample.image.pixels_mut().for_each(|p| p.0 = map.apply(p.0));
     sample
 }
 
@@ -343,6 +431,64 @@ mod tests {
         assert_eq!(photometric(s.clone(), 0.0, &mut rng).boxes, s.boxes);
     }
 
+    /// The hue of a colour on YIQ's chroma plane, in degrees.
+    fn hue(p: [u8; 3]) -> f32 {
+        let [r, g, b] = p.map(f32::from);
+        let (i, q) = (
+            0.596 * r - 0.274 * g - 0.322 * b,
+            0.211 * r - 0.523 * g + 0.312 * b,
+        );
+        q.atan2(i).to_degrees()
+    }
+
+    #[test]
+    fn decoys_are_the_target_in_another_colour_away_from_it() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let orange = Rgb([230, 120, 20]);
+        let grey = Rgb([90, 90, 90]);
+        let target = BBox::new(40.0, 30.0, 20.0, 12.0);
+        let inside = |b: &BBox, x: u32, y: u32| {
+            let (x, y) = (f64::from(x) + 0.5, f64::from(y) + 0.5);
+            (b.x..b.right()).contains(&x) && (b.y..b.bottom()).contains(&y)
+        };
+        let frame = RgbImage::from_fn(120, 90, |x, y| if inside(&target, x, y) { orange } else { grey });
+        // The shrunk copy: the target at half size on a grey canvas.
+        let small = BBox::new(10.0, 50.0, 10.0, 6.0);
+        let shrunk = Sample {
+            image: RgbImage::from_fn(120, 90, |x, y| if inside(&small, x, y) { orange } else { grey }),
+            boxes: vec![small],
+        };
+        for count in [0, 1, 3] {
+            let mut s = shrunk.clone();
+            paste_decoys(&mut s, &frame, target, count, &mut rng);
+            assert_eq!(s.boxes, shrunk.boxes, "decoys are background");
+            let changed: Vec<(u32, u32, [u8; 3])> = s
+                .image
+                .enumerate_pixels()
+                .filter(|(x, y, p)| **p != *shrunk.image.get_pixel(*x, *y))
+                .map(|(x, y, p)| (x, y, p.0))
+                .collect();
+            // Each decoy is a target-sized patch of one rotated colour
+            // outside the target (overlapping decoys may hide each other).
+            assert!(changed.len() <= count * 60 && (count == 0) == changed.is_empty());
+            for &(x, y, p) in &changed {
+                assert!(!inside(&small, x, y));
+                let turn = (hue(p) - hue(orange.0)).rem_euclid(360.0);
+                assert!(
+                    (DECOY_MIN_HUE - 1.0..=361.0 - DECOY_MIN_HUE).contains(&turn),
+                    "{p:?}"
+                );
+            }
+        }
+        // A target as large as the image leaves no room.
+        let mut whole = Sample {
+            image: frame.clone(),
+            boxes: vec![BBox::new(0.0, 0.0, 120.0, 90.0)],
+        };
+        paste_decoys(&mut whole, &frame, target, 2, &mut rng);
+        assert_eq!(whole.image, frame);
+    }
+
     #[test]
     fn only_the_light_jitter_tints_a_grey_image() {
         // Brightness, contrast, saturation and hue keep grey grey; a
@@ -362,10 +508,11 @@ mod tests {
     }
 
     /// Whole-frame duplicates with a light jitter of `light`.
-    fn whole(light: f32) -> DuplicateAugment {
-        DuplicateAugment {
+    fn whole(light: f32) -> BatchAugment {
+        BatchAugment {
             view: DuplicateView::Whole,
             light,
+            ..BatchAugment::default()
         }
     }
 
@@ -388,7 +535,7 @@ mod tests {
         }
         // Cropped duplicates change the box's size.
         let sizes: Vec<f64> = (0..20)
-            .map(|_| online(&sample(), 32, DuplicateAugment::default(), &mut rng).boxes[0].w)
+            .map(|_| online(&sample(), 32, BatchAugment::default(), &mut rng).boxes[0].w)
             .collect();
         assert_eq!(seen, [true, true]);
         assert!(sizes.iter().any(|&w| (w - 5.0).abs() > 0.5), "{sizes:?}");
@@ -401,7 +548,7 @@ mod tests {
         for _ in 0..20 {
             for out in [
                 pretraining(&sample(), 0.3, &mut rng),
-                online(&sample(), 40, DuplicateAugment::default(), &mut rng),
+                online(&sample(), 40, BatchAugment::default(), &mut rng),
                 online(&sample(), 40, whole, &mut rng),
             ] {
                 let (w, h) = out.image.dimensions();

@@ -7,7 +7,7 @@
 //! round, it keeps using the previous snapshot until the new one is swapped in.
 
 use super::adam::{Adam, AdamParams};
-use super::augment::{self, DuplicateAugment, Sample};
+use super::augment::{self, BatchAugment, Sample};
 use super::average::WeightAverage;
 use super::replay::Reservoir;
 use crate::detect::detector::input_tensor;
@@ -35,7 +35,9 @@ pub fn dynamic_shrink(frame_width: u32, bbox: &BBox) -> f64 {
 /// The online batch of Section III-A: the raw frame, the frame shrunk by
 /// [`dynamic_shrink`] onto a mean-coloured canvas at a random spot, and one
 /// augmented ([`augment::online`]) duplicate of each, all at `side` x `side`
-/// (the detector's input), the duplicates augmented as `augment` says.
+/// (the detector's input), the duplicates augmented as `augment` says and
+/// the shrunk copy carrying its decoys ([`augment::paste_decoys`]) before
+/// its duplicate is made.
 /// Cropped duplicates are cut from the full resolution before they are
 /// scaled, so they keep its detail. With `past` (replay, see
 /// [`super::replay`]) the duplicates are augmented from those two earlier
@@ -44,7 +46,7 @@ pub fn online_batch(
     frame: &RgbImage,
     bbox: BBox,
     side: u32,
-    augment: DuplicateAugment,
+    augment: BatchAugment,
     past: Option<[&Sample; 2]>,
     rng: &mut impl rand::Rng,
 ) -> [Sample; 4] {
@@ -52,7 +54,8 @@ pub fn online_batch(
         image: frame.clone(),
         boxes: vec![bbox],
     };
-    let shrunk = augment::shrink_onto_canvas(&raw, dynamic_shrink(frame.width(), &bbox), rng);
+    let mut shrunk = augment::shrink_onto_canvas(&raw, dynamic_shrink(frame.width(), &bbox), rng);
+    augment::paste_decoys(&mut shrunk, frame, bbox, augment.decoys, rng);
     let [a, b] = past.unwrap_or([&raw, &shrunk]);
     let (a_aug, b_aug) = (
         augment::online(a, side, augment, rng),
@@ -82,8 +85,8 @@ pub struct Trainer {
     replay: Reservoir,
     /// How BatchNorm normalises in online rounds.
     round_norm: RoundNorm,
-    /// How the online batch's duplicates are augmented.
-    duplicate_augment: DuplicateAugment,
+    /// How the online batch is augmented beyond its raw frame.
+    batch_augment: BatchAugment,
     /// The average of the rounds' weights that snapshots publish, if kept.
     average: Option<WeightAverage>,
 }
@@ -123,7 +126,7 @@ impl Trainer {
             rng: ChaCha8Rng::seed_from_u64(seed),
             replay: Reservoir::new(0),
             round_norm: RoundNorm::default(),
-            duplicate_augment: DuplicateAugment::default(),
+            batch_augment: BatchAugment::default(),
             average: None,
         })
     }
@@ -134,10 +137,10 @@ impl Trainer {
         self
     }
 
-    /// The trainer with online batches whose duplicates are augmented as
+    /// The trainer with online batches augmented beyond the raw frame as
     /// `augment` says ([`online_batch`]).
-    pub fn with_duplicate_augment(mut self, augment: DuplicateAugment) -> Self {
-        self.duplicate_augment = augment;
+    pub fn with_batch_augment(mut self, augment: BatchAugment) -> Self {
+        self.batch_augment = augment;
         self
     }
 
@@ -271,7 +274,7 @@ impl Trainer {
             (Some(a), Some(b)) => Some([a, b]),
             _ => None,
         };
-        let batch = online_batch(frame, bbox, side, self.duplicate_augment, past, rng);
+        let batch = online_batch(frame, bbox, side, self.batch_augment, past, rng);
         let loss = self.step_with(&batch, self.round_norm)?;
         let event = || Sample {
             image: frame.clone(),
@@ -353,7 +356,7 @@ mod tests {
         let frame = RgbImage::from_pixel(120, 120, image::Rgb([10, 200, 30]));
         let bbox = BBox::new(30.0, 40.0, 48.0, 24.0);
         // At the frame's own size the raw sample is the frame itself.
-        let batch = online_batch(&frame, bbox, 120, DuplicateAugment::default(), None, &mut rng);
+        let batch = online_batch(&frame, bbox, 120, BatchAugment::default(), None, &mut rng);
         assert_eq!(
             batch[0],
             Sample {
@@ -364,7 +367,7 @@ mod tests {
         // S = 10 * 48 / 120 = 4: the box shrinks to 12 x 6.
         assert_eq!((batch[1].boxes[0].w, batch[1].boxes[0].h), (12.0, 6.0));
         // At half the size every sample is scaled, boxes with it.
-        let batch = online_batch(&frame, bbox, 60, DuplicateAugment::default(), None, &mut rng);
+        let batch = online_batch(&frame, bbox, 60, BatchAugment::default(), None, &mut rng);
         assert_eq!(batch[0].boxes, [BBox::new(15.0, 20.0, 24.0, 12.0)]);
         assert_eq!((batch[1].boxes[0].w, batch[1].boxes[0].h), (6.0, 3.0));
         for s in &batch {
@@ -389,7 +392,7 @@ mod tests {
             &frame,
             BBox::new(30.0, 40.0, 48.0, 24.0),
             60,
-            DuplicateAugment::default(),
+            BatchAugment::default(),
             Some([&a, &b]),
             &mut rng,
         );

@@ -1,19 +1,11 @@
 """Crops of the top-K 'other' false positives of a detections CSV on a phase: a montage."""
 import sys, os
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from seqfiles import gt, boxes, iou
 from PIL import Image, ImageDraw
 D, det, out, K = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
-def gt(path):
-    r=[]
-    for l in open(path):
-        v=l.strip().replace('\t',',').split(',')
-        r.append(None if v[0].lower()=='nan' else tuple(map(float,v)))
-    return r
-def iou(a,b):
-    ax1,ay1=a[0]+a[2],a[1]+a[3]; bx1,by1=b[0]+b[2],b[1]+b[3]
-    iw=max(0,min(ax1,bx1)-max(a[0],b[0])); ih=max(0,min(ay1,by1)-max(a[1],b[1]))
-    i=iw*ih; return i/(a[2]*a[3]+b[2]*b[3]-i)
 G=gt(D+'/groundtruth.txt')
-L=[[tuple(map(float,b.split(','))) for b in l.strip().split(';')] if l.strip() else [] for l in open(D+'/lookalikes.txt')]
+L=boxes(D+'/lookalikes.txt')
 imgs=sorted(os.listdir(D+'/img'))
 ds=[]
 for l in open(det):

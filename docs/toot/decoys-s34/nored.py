@@ -2,13 +2,11 @@
 overlap the target, scored above 0.15: the AP of a detector that never fires on the test phase's red cars.
 Usage: nored.py DET.csv OUT.csv, then clickbait-edge ap --detections OUT.csv --seq data/car-chaser-test --json  (Pillow)"""
 import sys, os, math
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from seqfiles import gt, boxes, iou
 from PIL import Image
 D='data/car-chaser-test'; imgs=sorted(os.listdir(D+'/img'))
-G=[None if l.split(',')[0].lower()=='nan' else tuple(map(float,l.strip().replace('\t',',').split(','))) for l in open(D+'/groundtruth.txt')]
-def iou(a,b):
-    ax1,ay1=a[0]+a[2],a[1]+a[3]; bx1,by1=b[0]+b[2],b[1]+b[3]
-    iw=max(0,min(ax1,bx1)-max(a[0],b[0])); ih=max(0,min(ay1,by1)-max(a[1],b[1]))
-    i=iw*ih; return i/(a[2]*a[3]+b[2]*b[3]-i)
+G=gt(D+'/groundtruth.txt')
 cache={}
 def hue(f,box):
     if f not in cache: cache[f]=Image.open(D+'/img/'+imgs[f]).convert('RGB')

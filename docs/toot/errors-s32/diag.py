@@ -1,23 +1,9 @@
 """Car-chaser test errors of a detections CSV, by target size: how often the target is found, ranked first in its frame,
 and what outranks it (look-alikes, other boxes by size). Usage: diag.py DET.csv [DET.csv...]"""
 import sys, collections
+import os; sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from seqfiles import gt, boxes, iou
 D='data/car-chaser-test'
-def gt(path):
-    r=[]
-    for l in open(path):
-        v=l.strip().replace('\t',',').split(',')
-        r.append(None if v[0].lower()=='nan' else tuple(map(float,v)))
-    return r
-def boxes(path):
-    out=[]
-    for l in open(path):
-        l=l.strip()
-        out.append([tuple(map(float,b.split(','))) for b in l.split(';')] if l else [])
-    return out
-def iou(a,b):
-    ax1,ay1=a[0]+a[2],a[1]+a[3]; bx1,by1=b[0]+b[2],b[1]+b[3]
-    iw=max(0,min(ax1,bx1)-max(a[0],b[0])); ih=max(0,min(ay1,by1)-max(a[1],b[1]))
-    i=iw*ih; return i/(a[2]*a[3]+b[2]*b[3]-i)
 G=gt(D+'/groundtruth.txt'); L=boxes(D+'/lookalikes.txt')
 def bucket(g):
     s=min(g[2],g[3]); return '<10' if s<10 else '10-15' if s<15 else '15-25' if s<25 else '25-40' if s<40 else '>=40'

@@ -1,20 +1,6 @@
 import sys, collections
-def boxes(path):
-    out=[]
-    for l in open(path):
-        l=l.strip()
-        out.append([tuple(map(float,b.split(','))) for b in l.split(';')] if l else [])
-    return out
-def gt(path):
-    r=[]
-    for l in open(path):
-        v=l.strip().split(',')
-        r.append(None if v[0].lower()=='nan' else tuple(map(float,v)))
-    return r
-def iou(a,b):
-    ax1,ay1=a[0]+a[2],a[1]+a[3]; bx1,by1=b[0]+b[2],b[1]+b[3]
-    iw=max(0,min(ax1,bx1)-max(a[0],b[0])); ih=max(0,min(ay1,by1)-max(a[1],b[1]))
-    i=iw*ih; return i/(a[2]*a[3]+b[2]*b[3]-i)
+import os; sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from seqfiles import gt, boxes, iou
 D='data/car-chaser-test'
 G=gt(D+'/groundtruth.txt'); L=boxes(D+'/lookalikes.txt')
 for tag in sys.argv[1:]:

@@ -377,6 +377,36 @@ mod tests {
     }
 
     #[test]
+    fn decoys_go_onto_the_shrunk_copy_only() {
+        let frame = RgbImage::from_fn(120, 120, |x, y| {
+            let target = (30..78).contains(&x) && (40..64).contains(&y);
+            image::Rgb(if target { [230, 120, 20] } else { [90, 90, 90] })
+        });
+        let bbox = BBox::new(30.0, 40.0, 48.0, 24.0);
+        let batch = |decoys| {
+            let augment = BatchAugment {
+                decoys,
+                ..BatchAugment::default()
+            };
+            online_batch(
+                &frame,
+                bbox,
+                120,
+                augment,
+                None,
+                &mut ChaCha8Rng::seed_from_u64(5),
+            )
+        };
+        let (plain, decoyed) = (batch(0), batch(2));
+        assert_eq!(plain[0], decoyed[0], "the raw frame stays the paper's");
+        for (p, d) in plain.iter().zip(&decoyed) {
+            assert_eq!(p.boxes.len(), d.boxes.len(), "decoys add no box");
+        }
+        assert_eq!(plain[1].boxes, decoyed[1].boxes);
+        assert_ne!(plain[1].image, decoyed[1].image, "the shrunk copy carries them");
+    }
+
+    #[test]
     fn replayed_duplicates_come_from_the_past_events() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let frame = RgbImage::from_pixel(120, 120, image::Rgb([10, 200, 30]));

@@ -226,9 +226,11 @@ pub fn paste_decoys(sample: &mut Sample, frame: &RgbImage, bbox: BBox, count: us
     };
     let (w, h) = sample.image.dimensions();
     let (dw, dh) = ((target.w.round() as u32).max(1), (target.h.round() as u32).max(1));
-    if dw >= w || dh >= h {
+    if count == 0 || dw >= w || dh >= h {
         return;
     }
+    // One scaled copy of the target; each decoy only turns its colours.
+    let copy = resize::rgb_region(frame, bbox, dw, dh);
     for _ in 0..count {
         let spot = (0..DECOY_TRIES)
             .map(|_| (rng.random_range(0..=w - dw), rng.random_range(0..=h - dh)))
@@ -240,7 +242,7 @@ pub fn paste_decoys(sample: &mut Sample, frame: &RgbImage, bbox: BBox, count: us
         let Some((x, y)) = spot else { continue };
         let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
         let hue = ColourMap::hue_rotation(sign * rng.random_range(DECOY_MIN_HUE..=180.0));
-        let mut decoy = resize::rgb_region(frame, bbox, dw, dh);
+        let mut decoy = copy.clone();
         decoy.pixels_mut().for_each(|p| p.0 = hue.apply(p.0));
         imageops::replace(&mut sample.image, &decoy, x.into(), y.into());
     }

@@ -11,6 +11,7 @@ use clickbait_edge::segment::{self, Segmenter};
 use clickbait_edge::sequence::Sequence;
 use clickbait_edge::toot::{rounds, Benchmark, Outcome, StartingWeights, Strategy, TestSet, TrainPhase};
 use clickbait_edge::train::augment::{BatchAugment, DuplicateView};
+use clickbait_edge::train::replay::ReplayMode;
 use clickbait_edge::train::{checkpoint, AdamParams, RoundNorm};
 use indicatif::ProgressBar;
 use std::ops::Range;
@@ -126,6 +127,12 @@ pub struct RunArgs {
     /// (a uniform sample of every event so far); 0 is the paper's batch.
     #[arg(long, default_value_t = 0)]
     replay: usize,
+    /// Beyond the paper, with `--replay N`: the whole batch, the paper's
+    /// four views, is of one event drawn from the reservoir (the new event
+    /// offered first) rather than of the new frame, so the rounds see the
+    /// past in a shuffled order instead of in time order.
+    #[arg(long)]
+    replay_batch: bool,
     /// Beyond the paper: the detector evaluated (and published) is an
     /// exponential moving average of the rounds' weights that keeps this
     /// share of itself per round (e.g. 0.98: about the last 50 rounds);
@@ -184,6 +191,15 @@ impl RunArgs {
         self.runs
     }
 
+    /// Which views replay past events; `--replay-batch` needs a reservoir.
+    fn replay_mode(&self) -> anyhow::Result<ReplayMode> {
+        match (self.replay_batch, self.replay) {
+            (false, _) => Ok(ReplayMode::Duplicates),
+            (true, 0) => bail!("--replay-batch needs a reservoir: add --replay N with N > 0"),
+            (true, _) => Ok(ReplayMode::Batch),
+        }
+    }
+
     /// Loads the detector every run starts from and the segmenter.
     pub fn models(&self) -> anyhow::Result<Models> {
         let device = detect::device(&self.device)?;
@@ -199,7 +215,7 @@ impl RunArgs {
             .with_context(|| format!("loading segmenter weights {}", segmenter_path.display()))?;
         Ok(Models {
             start: StartingWeights::of(&pretrained, adam)?
-                .with_replay(self.replay)
+                .with_replay(self.replay, self.replay_mode()?)
                 .with_weight_average(self.average)
                 .with_batch_augment(BatchAugment {
                     view: if self.no_crop {

@@ -16,6 +16,7 @@ use crate::engine::{ClickSegmenter, Counters, Engine, Extensions};
 use crate::sequence::Sequence;
 use crate::track::{MedianFlow, MedianFlowParams};
 use crate::train::augment::BatchAugment;
+use crate::train::replay::ReplayMode;
 use crate::train::{AdamParams, RoundNorm, Trainer};
 use candle_core::{Device, Tensor};
 use serde::Serialize;
@@ -29,7 +30,7 @@ pub struct StartingWeights {
     weights: HashMap<String, Tensor>,
     device: Device,
     adam: AdamParams,
-    replay: usize,
+    replay: (usize, ReplayMode),
     round_norm: RoundNorm,
     batch_augment: BatchAugment,
     average: Option<f64>,
@@ -44,7 +45,7 @@ impl StartingWeights {
             weights: trainer.weights()?,
             device: trainer.device().clone(),
             adam,
-            replay: 0,
+            replay: (0, ReplayMode::default()),
             round_norm: RoundNorm::default(),
             batch_augment: BatchAugment::default(),
             average: None,
@@ -70,10 +71,10 @@ impl StartingWeights {
     }
 
     /// The same, with rounds that replay past events from a reservoir of
-    /// `capacity` ([`Trainer::with_replay`]).
-    pub fn with_replay(self, capacity: usize) -> Self {
+    /// `capacity` into the views `mode` says ([`Trainer::with_replay`]).
+    pub fn with_replay(self, capacity: usize, mode: ReplayMode) -> Self {
         Self {
-            replay: capacity,
+            replay: (capacity, mode),
             ..self
         }
     }
@@ -95,7 +96,7 @@ impl StartingWeights {
     /// A trainer on these weights whose augmentation follows `seed`.
     fn trainer(&self, seed: u64) -> candle_core::Result<Trainer> {
         let mut trainer = Trainer::new(self.config, &self.device, self.adam, seed)?
-            .with_replay(self.replay)
+            .with_replay(self.replay.0, self.replay.1)
             .with_round_norm(self.round_norm)
             .with_batch_augment(self.batch_augment);
         trainer.set_weights(&self.weights)?;

@@ -9,7 +9,7 @@
 use super::adam::{Adam, AdamParams};
 use super::augment::{self, BatchAugment, Sample};
 use super::average::WeightAverage;
-use super::replay::Reservoir;
+use super::replay::{ReplayMode, Reservoir};
 use crate::detect::detector::input_tensor;
 use crate::detect::encoding::{match_priors, MATCH_IOU};
 use crate::detect::priors::Prior;
@@ -83,6 +83,8 @@ pub struct Trainer {
     rng: ChaCha8Rng,
     /// Past events the online batch replays (capacity 0: the paper's batch).
     replay: Reservoir,
+    /// Which of the batch's views replay them.
+    replay_mode: ReplayMode,
     /// How BatchNorm normalises in online rounds.
     round_norm: RoundNorm,
     /// How the online batch is augmented beyond its raw frame.
@@ -125,6 +127,7 @@ impl Trainer {
             rounds: 0,
             rng: ChaCha8Rng::seed_from_u64(seed),
             replay: Reservoir::new(0),
+            replay_mode: ReplayMode::default(),
             round_norm: RoundNorm::default(),
             batch_augment: BatchAugment::default(),
             average: None,
@@ -146,9 +149,10 @@ impl Trainer {
 
     /// The trainer with rounds that replay past events (see
     /// [`super::replay`]) from a reservoir of `capacity` full-resolution
-    /// frames; 0 is the paper's batch.
-    pub fn with_replay(mut self, capacity: usize) -> Self {
+    /// frames into the views `mode` says; capacity 0 is the paper's batch.
+    pub fn with_replay(mut self, capacity: usize, mode: ReplayMode) -> Self {
         self.replay = Reservoir::new(capacity);
+        self.replay_mode = mode;
         self
     }
 
@@ -265,27 +269,47 @@ impl Trainer {
     }
 
     /// One online round: a step on [`online_batch`] of `frame` and its box,
-    /// replaying two past events when the trainer keeps any, with BatchNorm
+    /// replaying past events as [`Trainer::with_replay`] set, with BatchNorm
     /// as [`Trainer::with_round_norm`] set.
     pub fn round(&mut self, frame: &RgbImage, bbox: BBox) -> Result<f32> {
-        let side = self.config.input_size() as u32;
-        let rng = &mut self.rng;
-        let past = match (self.replay.draw(rng), self.replay.draw(rng)) {
-            (Some(a), Some(b)) => Some([a, b]),
-            _ => None,
-        };
-        let batch = online_batch(frame, bbox, side, self.batch_augment, past, rng);
+        let batch = self.next_batch(frame, bbox);
         let loss = self.step_with(&batch, self.round_norm)?;
-        let event = || Sample {
-            image: frame.clone(),
-            boxes: vec![bbox],
-        };
-        self.replay.offer(event, &mut self.rng);
         if let Some(average) = &mut self.average {
             average.update()?;
         }
         self.rounds += 1;
         Ok(loss)
+    }
+
+    /// The batch of the round on `frame` and its box, which is offered to
+    /// the reservoir.
+    fn next_batch(&mut self, frame: &RgbImage, bbox: BBox) -> [Sample; 4] {
+        let side = self.config.input_size() as u32;
+        let event = || Sample {
+            image: frame.clone(),
+            boxes: vec![bbox],
+        };
+        match self.replay_mode {
+            ReplayMode::Duplicates => {
+                let rng = &mut self.rng;
+                let past = match (self.replay.draw(rng), self.replay.draw(rng)) {
+                    (Some(a), Some(b)) => Some([a, b]),
+                    _ => None,
+                };
+                let batch = online_batch(frame, bbox, side, self.batch_augment, past, rng);
+                self.replay.offer(event, &mut self.rng);
+                batch
+            }
+            ReplayMode::Batch => {
+                self.replay.offer(event, &mut self.rng);
+                let (frame, bbox) = match self.replay.draw(&mut self.rng) {
+                    // Events are made above, with the one box each.
+                    Some(past) => (&past.image, past.boxes[0]),
+                    None => (frame, bbox),
+                };
+                online_batch(frame, bbox, side, self.batch_augment, None, &mut self.rng)
+            }
+        }
     }
 
     /// A detector on the trainer's own variables: it sees every later round
@@ -496,7 +520,8 @@ mod tests {
     #[test]
     fn a_trainer_with_replay_fills_its_reservoir() -> Result<()> {
         let dev = Device::Cpu;
-        let mut trainer = Trainer::new(SsdConfig::Tiny, &dev, AdamParams::default(), 1)?.with_replay(2);
+        let mut trainer = Trainer::new(SsdConfig::Tiny, &dev, AdamParams::default(), 1)?
+            .with_replay(2, ReplayMode::Duplicates);
         let frame = RgbImage::from_pixel(96, 96, image::Rgb([90, 90, 90]));
         for _ in 0..3 {
             assert!(trainer
@@ -504,6 +529,38 @@ mod tests {
                 .is_finite());
         }
         assert_eq!((trainer.replay.len(), trainer.rounds()), (2, 3));
+        Ok(())
+    }
+
+    #[test]
+    fn batch_replay_builds_every_view_from_one_event_so_far() -> Result<()> {
+        let side = SsdConfig::Tiny.input_size() as u32;
+        let frame = |k: usize| RgbImage::from_pixel(side, side, image::Rgb([40 * k as u8; 3]));
+        let bbox = |k: usize| BBox::new(4.0 * k as f64, 8.0, 24.0, 24.0);
+        for mode in [ReplayMode::Duplicates, ReplayMode::Batch] {
+            let mut trainer =
+                Trainer::new(SsdConfig::Tiny, &Device::Cpu, AdamParams::default(), 1)?.with_replay(8, mode);
+            let mut from_the_past = 0;
+            for k in 0..6 {
+                let batch = trainer.next_batch(&frame(k), bbox(k));
+                // The raw view is an event's frame at the input size, as it is.
+                let event = (0..=k)
+                    .find(|&j| batch[0].boxes == [bbox(j)])
+                    .expect("the raw view is an event so far");
+                assert_eq!(batch[0].image, frame(event), "{mode:?}, round {k}");
+                from_the_past += usize::from(event < k);
+                // The shrunk copy is the same flat frame, inside the canvas.
+                let b = batch[1].boxes[0];
+                let inside = batch[1]
+                    .image
+                    .get_pixel((b.x + b.w / 2.0) as u32, (b.y + b.h / 2.0) as u32);
+                assert_eq!(inside, frame(event).get_pixel(0, 0), "{mode:?}: the shrunk copy");
+            }
+            match mode {
+                ReplayMode::Duplicates => assert_eq!(from_the_past, 0, "the raw view is the new frame"),
+                ReplayMode::Batch => assert!(from_the_past > 0, "no round replayed the past"),
+            }
+        }
         Ok(())
     }
 

@@ -6,10 +6,26 @@
 //! distant views, other backgrounds). With replay, the two augmented
 //! duplicates of the batch are replaced by augmented past events drawn from a
 //! reservoir that is a uniform sample of every event so far, at the same
-//! cost per round.
+//! cost per round ([`ReplayMode::Duplicates`]). With
+//! [`ReplayMode::Batch`] the whole batch, the paper's four views, is built
+//! from one event drawn from the reservoir after the new one is offered:
+//! the rounds then see the past in a shuffled order rather than in time
+//! order, as an offline training would, still one round per event.
 
 use super::augment::Sample;
 use rand::Rng;
+
+/// Which views of the online batch come from the reservoir.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ReplayMode {
+    /// The two augmented duplicates; the raw frame and its shrunk copy are
+    /// the new event's.
+    #[default]
+    Duplicates,
+    /// All four: the paper's batch of one event drawn from the reservoir,
+    /// the new event offered first.
+    Batch,
+}
 
 /// A fixed-size uniform sample of the training events seen so far
 /// (reservoir sampling, Vitter's algorithm R).

@@ -57,3 +57,10 @@ python3 "$here/curves.py" curves.png "car-chaser: AP on its test phase, seed 1" 
   "test phase itself, time order=pf-oracle-x1/rounds.csv" "test phase itself, shuffled, 4 epochs=pf-oracle-shuf4/rounds.csv" \
   "train route, time order (the paper)=pf-paper-s1/rounds.csv" "train route, shuffled=pf-shuf1/rounds.csv" \
   "train route, --replay 200 --replay-batch=pf-whole-s1/rounds.csv"
+
+# The new frame back as the raw view (a throwaway build reading CB_NEW_RAW:
+# batch[0] became the new event's frame at the input size); not in the code.
+for s in 1 2; do
+  CB_NEW_RAW=1 ./cb toot --strategy bbox --runs 1 --seed $s --replay 200 --replay-batch --json \
+    --train data/person-finder-train --test data/person-finder-test --eval-every 25 --out pf-newraw-s$s > pf-newraw-s$s.json
+done

@@ -30,7 +30,8 @@ pub struct StartingWeights {
     weights: HashMap<String, Tensor>,
     device: Device,
     adam: AdamParams,
-    replay: (usize, ReplayMode),
+    replay: usize,
+    replay_mode: ReplayMode,
     round_norm: RoundNorm,
     batch_augment: BatchAugment,
     average: Option<f64>,
@@ -45,7 +46,8 @@ impl StartingWeights {
             weights: trainer.weights()?,
             device: trainer.device().clone(),
             adam,
-            replay: (0, ReplayMode::default()),
+            replay: 0,
+            replay_mode: ReplayMode::default(),
             round_norm: RoundNorm::default(),
             batch_augment: BatchAugment::default(),
             average: None,
@@ -74,7 +76,8 @@ impl StartingWeights {
     /// `capacity` into the views `mode` says ([`Trainer::with_replay`]).
     pub fn with_replay(self, capacity: usize, mode: ReplayMode) -> Self {
         Self {
-            replay: (capacity, mode),
+            replay: capacity,
+            replay_mode: mode,
             ..self
         }
     }
@@ -96,7 +99,7 @@ impl StartingWeights {
     /// A trainer on these weights whose augmentation follows `seed`.
     fn trainer(&self, seed: u64) -> candle_core::Result<Trainer> {
         let mut trainer = Trainer::new(self.config, &self.device, self.adam, seed)?
-            .with_replay(self.replay.0, self.replay.1)
+            .with_replay(self.replay, self.replay_mode)
             .with_round_norm(self.round_norm)
             .with_batch_augment(self.batch_augment);
         trainer.set_weights(&self.weights)?;

@@ -1,5 +1,6 @@
 """AP on the test phase against training rounds, one line per run, from
-`toot`'s rounds.csv files: the figure of session 35's diagnostics.
+`toot`'s rounds.csv files: the figures of sessions 35 and 36's
+diagnostics.
 
     python3 curves.py OUT.png TITLE [target=AP] LABEL=ROUNDS.CSV ... [-- TITLE ...]
 
@@ -33,13 +34,16 @@ for arg in sys.argv[2:]:
     if arg != "--":
         panels[-1].append(arg)
 fig, axes = plt.subplots(1, len(panels), figsize=(6.4 * len(panels), 4.2), squeeze=False)
+# One colour per label across the panels, so that a run keeps its colour.
+colours = {}
 for ax, (title, *lines) in zip(axes[0], panels):
     for line in lines:
         label, path = line.split("=", 1)
         if label == "target":
             ax.axhline(float(path), color="grey", linestyle="--", label=f"P_0 + the lift asked ({path})")
             continue
-        ax.plot(*curve(path), marker="o", markersize=3, label=label)
+        colour = colours.setdefault(label, f"C{len(colours)}")
+        ax.plot(*curve(path), marker="o", markersize=3, label=label, color=colour)
     ax.set(title=title, xlabel="training rounds", ylabel="AP on the test phase", ylim=(0, 0.8))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)

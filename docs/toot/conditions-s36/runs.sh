@@ -48,3 +48,6 @@ run corr-person-finder --strategy track+reacquire --train data/person-finder-tra
 CB_CS=0.7 run v73-pf --strategy track+reacquire --train data/person-finder-train --test data/person-finder-test --eval-every 25
 CB_CI=0.5 run v55-pf --strategy track+reacquire --train data/person-finder-train --test data/person-finder-test --eval-every 25
 run corr-rb-pf --strategy track+reacquire --train data/person-finder-train --test data/person-finder-test --eval-every 25 --replay 200 --replay-batch
+
+# 3. Car-chaser, five runs with the past in shuffled order (seeds 1-5).
+./cb toot --train data/car-chaser-train --test data/car-chaser-test --strategy bbox --runs 5 --seed 1 --eval-every 50 --replay 200 --replay-batch --out cc-rb-r5 --json > cc-rb-r5.json

@@ -35,19 +35,21 @@ run sametown-cc --strategy bbox --train data/car-chaser-train --test sametown/ca
 run sametown-rb-cc --strategy bbox --train data/car-chaser-train --test sametown/car-chaser-test --eval-every 50 --replay 200 --replay-batch
 
 # 2. The detector correcting the tracker while it tracks (throwaway builds
-#    of correct.patch beside this script, on with track+reacquire: a
-#    detection scoring >= 0.5 that overlaps the tracked box at IoU >= 0.3
-#    restarts the tracker on it; CB_CS / CB_CI set the two in the v*
-#    runs' build, and the corr* runs' first build read the IoU from
-#    CB_CORRECT and counted corrections as re-acquisitions).
+#    of the rule in correct.patch beside this script, on with
+#    track+reacquire: a detection scoring >= 0.5 that overlaps the tracked
+#    box at IoU >= 0.3 restarts the tracker on it). The corr* runs and
+#    base-cc ran a first build that read the IoU from CB_CORRECT (off when
+#    unset: base-cc is HEAD's track) and counted corrections as
+#    re-acquisitions; the v* runs ran correct.patch with CB_CS / CB_CI
+#    overriding its score and IoU.
 run base-cc --strategy track --train data/car-chaser-train --test data/car-chaser-test --eval-every 50
-run corr-car-chaser --strategy track+reacquire --train data/car-chaser-train --test data/car-chaser-test --eval-every 50
-CB_CI=0.5 run corr5-cc --strategy track+reacquire --train data/car-chaser-train --test data/car-chaser-test --eval-every 50
-run corr-rb-cc --strategy track+reacquire --train data/car-chaser-train --test data/car-chaser-test --eval-every 50 --replay 200 --replay-batch
-run corr-person-finder --strategy track+reacquire --train data/person-finder-train --test data/person-finder-test --eval-every 50
+CB_CORRECT=0.3 run corr-car-chaser --strategy track+reacquire --train data/car-chaser-train --test data/car-chaser-test --eval-every 50
+CB_CORRECT=0.5 run corr5-cc --strategy track+reacquire --train data/car-chaser-train --test data/car-chaser-test --eval-every 50
+CB_CORRECT=0.3 run corr-rb-cc --strategy track+reacquire --train data/car-chaser-train --test data/car-chaser-test --eval-every 50 --replay 200 --replay-batch
+CB_CORRECT=0.3 run corr-person-finder --strategy track+reacquire --train data/person-finder-train --test data/person-finder-test --eval-every 50
 CB_CS=0.7 run v73-pf --strategy track+reacquire --train data/person-finder-train --test data/person-finder-test --eval-every 25
 CB_CI=0.5 run v55-pf --strategy track+reacquire --train data/person-finder-train --test data/person-finder-test --eval-every 25
-run corr-rb-pf --strategy track+reacquire --train data/person-finder-train --test data/person-finder-test --eval-every 25 --replay 200 --replay-batch
+CB_CORRECT=0.3 run corr-rb-pf --strategy track+reacquire --train data/person-finder-train --test data/person-finder-test --eval-every 25 --replay 200 --replay-batch
 
 # 3. Car-chaser, five runs with the past in shuffled order (seeds 1-5).
 ./cb toot --train data/car-chaser-train --test data/car-chaser-test --strategy bbox --runs 5 --seed 1 --eval-every 50 --replay 200 --replay-batch --out cc-rb-r5 --json > cc-rb-r5.json

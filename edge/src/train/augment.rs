@@ -51,8 +51,8 @@ pub enum DuplicateView {
     /// duplicates keep the object whole and at its size. It suits a test
     /// phase of small targets: person-finder's peak doubles (`toot
     /// --strategy bbox --runs 1`, seeds 1-5: P_max 0.17-0.23 against
-    /// 0.08-0.12), while car-chaser's falls by 0.03-0.06 (docs/toot,
-    /// session 27).
+    /// 0.08-0.12), while car-chaser's falls by 0.03-0.06
+    /// (docs/decisions/no-crop.md).
     Whole,
 }
 

@@ -15,8 +15,8 @@
 
 use super::conv_op::{self, ConvKernel};
 use super::matmul::{matmul, matmul_unchecked, parallelism_for, MatRef};
+use super::ConvGeometry;
 use super::{channel_affine::ChannelAffine, threads, KernelError};
-use crate::detect::ops::ConvGeometry;
 use candle_core::{Result, Tensor};
 use rayon::prelude::*;
 use std::ops::Range;

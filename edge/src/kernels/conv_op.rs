@@ -3,8 +3,8 @@
 //! own, generic over a [`ConvKernel`] that does the arithmetic on
 //! contiguous slices.
 
+use super::ConvGeometry;
 use super::{channel_affine::ChannelAffine, check_output_grad, dims4, f32_slice, KernelError};
-use crate::detect::ops::ConvGeometry;
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
 use std::marker::PhantomData;
 

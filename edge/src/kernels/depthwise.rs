@@ -7,8 +7,8 @@
 
 use super::conv2d::ConvShape;
 use super::conv_op::{self, ConvKernel};
+use super::ConvGeometry;
 use super::{channel_affine::ChannelAffine, KernelError};
-use crate::detect::ops::ConvGeometry;
 use candle_core::{Result, Tensor};
 use rayon::prelude::*;
 

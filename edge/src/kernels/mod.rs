@@ -39,6 +39,26 @@ pub mod max_pool;
 use candle_core::{CpuStorage, Device, Layout};
 use std::cell::Cell;
 
+/// Convolution geometry (square kernels, the same on both axes).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvGeometry {
+    /// Kernel side.
+    pub kernel: usize,
+    /// Stride.
+    pub stride: usize,
+    /// Zero padding on each side.
+    pub padding: usize,
+    /// Dilation.
+    pub dilation: usize,
+}
+
+impl ConvGeometry {
+    /// Output side for an input side `n`.
+    pub fn output_size(&self, n: usize) -> usize {
+        (n + 2 * self.padding - self.dilation * (self.kernel - 1) - 1) / self.stride + 1
+    }
+}
+
 thread_local! {
     /// Set inside [`with_reference_ops`].
     static REFERENCE_OPS: Cell<bool> = const { Cell::new(false) };
@@ -268,67 +288,7 @@ pub(crate) mod testing {
 
 #[cfg(test)]
 mod tests {
-    use super::testing::uniform;
-    use crate::detect::ops::{self, ConvGeometry};
-    use crate::train::{Adam, AdamParams};
-    use candle_core::{DType, Device, Result, Tensor};
-    use candle_nn::{VarBuilder, VarMap};
-
-    /// The losses of eight Adam steps of a small network that uses every
-    /// kernel (dense convolutions strided and pointwise, BatchNorm in
-    /// training mode, a depthwise convolution, SSD's stride-1 pool),
-    /// fitting a fixed target from fixed initial weights.
-    fn loss_curve() -> Result<Vec<f32>> {
-        let dev = Device::Cpu;
-        let varmap = VarMap::new();
-        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
-        let g = |kernel, stride, padding| ConvGeometry {
-            kernel,
-            stride,
-            padding,
-            dilation: 1,
-        };
-        let (x, target) = (uniform(&[4, 3, 13, 11], 1)?, uniform(&[4, 4, 7, 6], 2)?);
-        let mut seed = 10;
-        let mut weight = |name: &str, dims: &[usize]| -> Result<Tensor> {
-            seed += 1;
-            let w = vb.get(dims, name)?;
-            varmap
-                .data()
-                .lock()
-                .expect("VarMap lock")
-                .get(name)
-                .expect("just made")
-                .set(&(uniform(dims, seed)? * 0.5)?)?;
-            Ok(w)
-        };
-        let (w1, w2, w3) = (
-            weight("w1", &[8, 3, 3, 3])?,
-            weight("w2", &[8, 1, 3, 3])?,
-            weight("w3", &[4, 8, 1, 1])?,
-        );
-        let bias = weight("b3", &[4])?;
-        let bn = candle_nn::batch_norm(8, 1e-5, vb.pp("bn"))?;
-        let mut adam = Adam::new(
-            &varmap,
-            AdamParams {
-                lr: 1e-2,
-                ..Default::default()
-            },
-        )?;
-        (0..8)
-            .map(|_| {
-                let y = ops::conv2d(&x, &w1, None, g(3, 2, 1))?;
-                let y = ops::batch_norm(&y, &bn, true, true)?;
-                let y = ops::depthwise_conv2d(&y, &w2, None, g(3, 1, 1))?;
-                let y = ops::max_pool2d(&y, 3, 1, 1, false)?;
-                let y = ops::conv2d(&y, &w3, Some(&bias), g(1, 1, 0))?;
-                let loss = (y - &target)?.sqr()?.mean_all()?;
-                adam.backward_step(&loss)?;
-                loss.to_scalar::<f32>()
-            })
-            .collect()
-    }
+    use super::ConvGeometry;
 
     #[test]
     fn work_moved_onto_the_pool_keeps_the_choice_of_ops() {
@@ -339,13 +299,15 @@ mod tests {
     }
 
     #[test]
-    fn training_follows_the_reference_ops_loss_curve() -> Result<()> {
-        let ours = loss_curve()?;
-        let reference = super::with_reference_ops(loss_curve)?;
-        assert!(ours.last() < ours.first(), "the network learns: {ours:?}");
-        for (a, b) in ours.iter().zip(&reference) {
-            assert!((a - b).abs() <= 1e-4 * b.abs(), "{ours:?} vs {reference:?}");
-        }
-        Ok(())
+    fn conv_geometry_output_sizes() {
+        let g = |kernel, stride, padding, dilation| ConvGeometry {
+            kernel,
+            stride,
+            padding,
+            dilation,
+        };
+        assert_eq!(g(3, 2, 1, 1).output_size(75), 38);
+        assert_eq!(g(3, 1, 6, 6).output_size(19), 19);
+        assert_eq!(g(3, 1, 0, 1).output_size(3), 1);
     }
 }

@@ -20,6 +20,67 @@ use std::ops::Range;
 /// The image width the recipes' pixel sizes refer to.
 pub const REFERENCE_WIDTH: f64 = 720.0;
 
+// How cars drive (speeds in m/s, distances in metres): a cruising speed
+// held for a few seconds, slower through corners, an occasional stop, and
+// bounded acceleration so that the tracker sees plausible motion.
+
+/// Frames a car (or a walker) keeps a chosen speed before choosing again.
+const CAR_SPEED_HOLD: Range<usize> = 30..100;
+/// Chance per frame that a moving car stops (traffic, parking).
+const CAR_STOP_CHANCE: f64 = 0.004;
+/// Length of a stop, frames.
+const CAR_STOP_FRAMES: Range<usize> = 20..50;
+/// How far ahead a car looks for a corner: this, plus a second of travel.
+const CORNER_LOOKAHEAD: f64 = 10.0;
+/// A turn ahead sharper than this (radians) slows a car to [`CORNER_SPEED`].
+const SHARP_TURN: f64 = 0.6;
+/// A car's speed through a sharp corner.
+const CORNER_SPEED: f64 = 4.5;
+/// A car's braking and acceleration, m/s².
+const CAR_BRAKING: f64 = 4.0;
+const CAR_ACCELERATION: f64 = 2.5;
+/// Route length beyond what the fastest car covers in the phase, so that no
+/// car reaches the end of its route.
+const ROUTE_SLACK: f64 = 200.0;
+/// How far ahead of or behind the target a convoy look-alike drives.
+const CONVOY_GAP: Range<f64> = 12.0..40.0;
+
+// How people walk: strolls with pauses and, for the target, bursts of
+// jogging, along legs that avoid houses, forest and water.
+
+/// Frames a walker keeps a chosen pace.
+const WALK_PACE_HOLD: Range<usize> = 25..90;
+/// The target's jogging speed.
+const JOG_SPEED: f64 = 3.2;
+/// A walker's change of speed, m/s².
+const WALK_ACCELERATION: f64 = 2.0;
+/// Metres per gait cycle (two steps).
+const STRIDE: f64 = 1.3;
+/// Length of one straight leg of a walk.
+const WALK_LEG: Range<f64> = 8.0..25.0;
+
+// The drone's camera: it follows the target with a lag, and gusts, fast
+// turns and the operator looking away disturb it.
+
+/// Share of the hard events that are gusts (the rest are fast turns).
+const GUST_SHARE: f64 = 0.7;
+/// Frames a gust and a fast turn last.
+const GUST_FRAMES: usize = 6;
+const TURN_FRAMES: usize = 18;
+/// Frames a look-away lasts (at most a quarter of its stretch).
+const LOOK_AWAY_FRAMES: Range<usize> = 50..90;
+/// Frames the camera takes to swing back after a look-away, during which
+/// the target's size extremes are not placed.
+const CAMERA_LAG_FRAMES: usize = 20;
+/// Share of the distance to where it should look that the camera closes
+/// each frame.
+const PURSUIT_GAIN: f64 = 0.14;
+/// Share of a gust's push left after each frame.
+const GUST_DECAY: f64 = 0.55;
+/// Share of the yaw rate kept each frame, and its limit (radians a frame).
+const YAW_DAMPING: f64 = 0.93;
+const MAX_YAW_RATE: f64 = 0.07;
+
 /// Where an actor is in one frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pose {
@@ -203,7 +264,7 @@ fn plan_traffic(
     target: Option<CarLook>,
 ) -> (Actor, Vec<Actor>) {
     let size = world.style.size;
-    let need = recipe.speed.1 * frames as f64 * FRAME_TIME + 200.0;
+    let need = recipe.speed.1 * frames as f64 * FRAME_TIME + ROUTE_SLACK;
     let target_path = grid_route(world, r, size * 0.3, need);
     let look = target.clone().unwrap_or_else(|| CarLook::random(r));
     let target_sprite = world.add_sprite(look.sprite());
@@ -221,7 +282,7 @@ fn plan_traffic(
         let sprite = world.add_sprite(look.sprite());
         // Every third look-alike drives in convoy with the target.
         let poses = if target.is_some() && k % 3 == 0 && k < recipe.lookalikes {
-            let lead = r.random_range(12.0..40.0) * if r.random_bool(0.5) { 1.0 } else { -1.0 };
+            let lead = r.random_range(CONVOY_GAP) * if r.random_bool(0.5) { 1.0 } else { -1.0 };
             target_actor
                 .poses
                 .iter()
@@ -351,19 +412,23 @@ fn drive(path: &Path, speed: (f64, f64), frames: usize, r: &mut ChaCha8Rng, star
         .map(|_| {
             if hold == 0 {
                 cruise = r.random_range(speed.0..speed.1);
-                hold = r.random_range(30..100);
+                hold = r.random_range(CAR_SPEED_HOLD);
             }
             hold -= 1;
-            if stop == 0 && r.random_bool(0.004) {
-                stop = r.random_range(20..50);
+            if stop == 0 && r.random_bool(CAR_STOP_CHANCE) {
+                stop = r.random_range(CAR_STOP_FRAMES);
             }
-            let corner = path.turn_ahead(s, 10.0 + v);
-            let mut want = if corner > 0.6 { cruise.min(4.5) } else { cruise };
+            let corner = path.turn_ahead(s, CORNER_LOOKAHEAD + v);
+            let mut want = if corner > SHARP_TURN {
+                cruise.min(CORNER_SPEED)
+            } else {
+                cruise
+            };
             if stop > 0 {
                 stop -= 1;
                 want = 0.0;
             }
-            let dv = (want - v).clamp(-4.0 * FRAME_TIME, 2.5 * FRAME_TIME);
+            let dv = (want - v).clamp(-CAR_BRAKING * FRAME_TIME, CAR_ACCELERATION * FRAME_TIME);
             v += dv;
             let pose = Pose {
                 position: path.at(s),
@@ -462,7 +527,7 @@ fn walk_route(world: &World, r: &mut ChaCha8Rng, start: [f64; 2], margin: f64, n
         let leg = (0..30).find_map(|attempt| {
             let turn = r.random_range(-1.0..1.0) * (0.6 + attempt as f64 * 0.1);
             let h = heading + turn;
-            let d = r.random_range(8.0..25.0);
+            let d = r.random_range(WALK_LEG);
             let end = [here[0] + d * h.cos(), here[1] + d * h.sin()];
             let clear = (1..=(d / 2.0) as usize).all(|k| {
                 let t = k as f64 * 2.0 / d;
@@ -500,23 +565,22 @@ fn walk(path: &Path, speed: (f64, f64), frames: usize, r: &mut ChaCha8Rng, jogs:
     (0..frames)
         .map(|_| {
             if hold == 0 {
-                hold = r.random_range(25..90);
+                hold = r.random_range(WALK_PACE_HOLD);
                 want = match r.random_range(0..10) {
                     0 => 0.0,
-                    1 | 2 if jogs => 3.2,
+                    1 | 2 if jogs => JOG_SPEED,
                     _ => r.random_range(speed.0..speed.1),
                 };
             }
             hold -= 1;
-            v += (want - v).clamp(-2.0 * FRAME_TIME, 2.0 * FRAME_TIME);
+            v += (want - v).clamp(-WALK_ACCELERATION * FRAME_TIME, WALK_ACCELERATION * FRAME_TIME);
             let pose = Pose {
                 position: path.at(s),
                 heading: path.heading(s),
                 gait,
             };
             s += v * FRAME_TIME;
-            // One gait cycle (two steps) per 1.3 m.
-            gait = (gait + v * FRAME_TIME / 1.3).fract();
+            gait = (gait + v * FRAME_TIME / STRIDE).fract();
             pose
         })
         .collect()
@@ -649,7 +713,7 @@ fn plan_camera(
     let mut events = Vec::new();
     let gusts = (frames as f64 / recipe.gust_every).round() as usize;
     for _ in 0..gusts {
-        let kind = if r.random_bool(0.7) {
+        let kind = if r.random_bool(GUST_SHARE) {
             EventKind::Gust
         } else {
             EventKind::Turn
@@ -657,7 +721,11 @@ fn plan_camera(
         events.push(Event {
             kind,
             frame: r.random_range(0..frames),
-            frames: if kind == EventKind::Gust { 6 } else { 18 },
+            frames: if kind == EventKind::Gust {
+                GUST_FRAMES
+            } else {
+                TURN_FRAMES
+            },
         });
     }
     // Look-aways in separate stretches of the timeline, none in the first 10 frames.
@@ -665,7 +733,7 @@ fn plan_camera(
     if span >= 60 {
         for k in 0..recipe.look_aways {
             // At most a quarter of its stretch, so that short phases keep the target.
-            let length = r.random_range(50..90).min(span / 4);
+            let length = r.random_range(LOOK_AWAY_FRAMES).min(span / 4);
             let frame = k * span + r.random_range(10..span - length);
             events.push(Event {
                 kind: EventKind::LookAway,
@@ -676,11 +744,11 @@ fn plan_camera(
     }
     events.sort_by_key(|e| e.frame);
     // The size extremes must be seen: not while the operator looks away
-    // (nor while the camera is still swinging back, its lag ~20 frames).
+    // (nor while the camera is still swinging back).
     let watched = |t: usize| {
-        !events
-            .iter()
-            .any(|e| e.kind == EventKind::LookAway && t + 5 >= e.frame && t < e.frame + e.frames + 20)
+        !events.iter().any(|e| {
+            e.kind == EventKind::LookAway && t + 5 >= e.frame && t < e.frame + e.frames + CAMERA_LAG_FRAMES
+        })
     };
     let altitude = altitude_schedule(frames, h_lo, h_hi, watched, r);
     let mut look = target.poses[0].position;
@@ -726,12 +794,13 @@ fn plan_camera(
         }
         // Lagging pursuit, plus the gust's decaying push and a little hovering wobble.
         look = [
-            look[0] + 0.14 * (want[0] - look[0]) + shake[0],
-            look[1] + 0.14 * (want[1] - look[1]) + shake[1],
+            look[0] + PURSUIT_GAIN * (want[0] - look[0]) + shake[0],
+            look[1] + PURSUIT_GAIN * (want[1] - look[1]) + shake[1],
         ];
-        shake = [shake[0] * 0.55, shake[1] * 0.55];
+        shake = [shake[0] * GUST_DECAY, shake[1] * GUST_DECAY];
         let wobble = |k: u32| (value(jitter ^ k, t as f32 / 9.0, 0.0) as f64 - 0.5) * 3.0 * metres_per_px;
-        yaw_rate = (yaw_rate * 0.93 + r.random_range(-0.0015..0.0015)).clamp(-0.07, 0.07);
+        yaw_rate =
+            (yaw_rate * YAW_DAMPING + r.random_range(-0.0015..0.0015)).clamp(-MAX_YAW_RATE, MAX_YAW_RATE);
         yaw += yaw_rate + 0.004 * (t as f64 / 150.0).sin();
         let tilt = recipe.max_tilt
             * (0.5 + 0.5 * (t as f64 / 97.0 + 1.3).sin())

@@ -6,13 +6,14 @@
 //! ([`SsdConfig`]) differ only in that list:
 //! - `ssd300-vgg16`: the paper's SSD300 with VGG-16 (pool5 3x3 stride 1,
 //!   dilated fc6, L2-normalised conv4_3), 30.4 G multiply-adds per image;
-//! - `ssd-light` (the default): a dense, narrow VGG-style stack with
-//!   BatchNorm and stride-2 convolutions instead of pools, for CPU real time
-//!   (see [`SsdConfig::Light`]);
+//! - `ssd-light`: a dense, narrow VGG-style stack with BatchNorm and
+//!   stride-2 convolutions instead of pools, for CPU real time (see
+//!   [`SsdConfig::Light`]);
 //! - `ssd-light-600`: the same stack on a 600 px input, with one more
 //!   stride-2 convolution in front, for targets too small at 300 px;
-//! - `ssd-light-fine`: the same stack with a seventh, finer map (75 x 75,
-//!   boxes from 6 px) for targets smaller than its smallest boxes;
+//! - `ssd-light-fine` (the shipped default detector): the same stack with a
+//!   seventh, finer map (75 x 75, boxes from 6 px) for targets smaller than
+//!   its smallest boxes;
 //! - `ssd-light-fine-600`: `ssd-light-fine`'s layers on a 600 px input, the
 //!   same weights at twice the resolution;
 //! - `ssd-tiny`: some 40 thousand parameters on a 96 px input, for tests and
@@ -114,7 +115,7 @@ const POOL: Layer = Layer::Pool {
 pub enum SsdConfig {
     /// The paper's SSD300 with VGG-16, for a GPU.
     Ssd300Vgg16,
-    /// The CPU default: 300 x 300 input, a dense VGG-style stack of 3x3
+    /// The light SSD for the CPU: 300 x 300 input, a dense VGG-style stack of 3x3
     /// convolutions with BatchNorm, 16 to 256 channels, stride-2
     /// convolutions to the same six maps as SSD300 (38, 19, 10, 5, 3, 1) with
     /// SSD300's ratios and smaller boxes, from 12 px

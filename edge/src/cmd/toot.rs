@@ -11,7 +11,7 @@ use clickbait_edge::segment::{self, Segmenter};
 use clickbait_edge::sequence::Sequence;
 use clickbait_edge::toot::{rounds, Benchmark, Outcome, StartingWeights, Strategy, TestSet, TrainPhase};
 use clickbait_edge::train::augment::{BatchAugment, DuplicateView};
-use clickbait_edge::train::replay::ReplayMode;
+use clickbait_edge::train::reservoir::ReplayMode;
 use clickbait_edge::train::{checkpoint, AdamParams, RoundNorm};
 use indicatif::ProgressBar;
 use std::ops::Range;

@@ -16,7 +16,7 @@ use crate::engine::{ClickSegmenter, Counters, Engine, Extensions};
 use crate::sequence::Sequence;
 use crate::track::{MedianFlow, MedianFlowParams};
 use crate::train::augment::BatchAugment;
-use crate::train::replay::ReplayMode;
+use crate::train::reservoir::ReplayMode;
 use crate::train::{AdamParams, RoundNorm, Trainer};
 use candle_core::{Device, Tensor};
 use serde::Serialize;
@@ -102,7 +102,10 @@ impl StartingWeights {
             .with_replay(self.replay, self.replay_mode)
             .with_round_norm(self.round_norm)
             .with_batch_augment(self.batch_augment);
-        trainer.set_weights(&self.weights)?;
+        // The weights were read for this configuration, so they fit.
+        trainer
+            .set_weights(&self.weights)
+            .map_err(candle_core::Error::wrap)?;
         trainer.with_weight_average(self.average)
     }
 

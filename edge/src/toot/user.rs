@@ -15,7 +15,7 @@
 use super::Strategy;
 use crate::engine::{Annotation, ClickSegmenter, Engine, EngineError, RoundRunner, State, Step};
 use crate::geometry::BBox;
-use crate::track::replay::LOST_BELOW_IOU;
+use crate::track::scripted_user::LOST_BELOW_IOU;
 use crate::track::Tracker;
 use image::RgbImage;
 use std::sync::Arc;

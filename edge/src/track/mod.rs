@@ -1,21 +1,21 @@
 //! Single-target tracking: the [`Tracker`] interface, Median Flow as its
-//! first implementation, and the contract's scripted user ([`mod@replay`]).
+//! first implementation, and the contract's scripted user ([`scripted_user`]).
 //!
 //! - [`pyramid`]: grey conversion and the Gaussian pyramid, built once per frame;
 //! - [`lucas_kanade`]: sparse pyramidal optical flow;
 //! - [`median_flow`]: the Median Flow tracker;
-//! - [`mod@replay`]: a sequence replayed through any tracker with the paper's clicker
+//! - [`scripted_user`]: a sequence replayed through any tracker with the paper's clicker
 //!   (or with restarts at fixed intervals, to compare trackers on the same frames).
 
 pub mod lucas_kanade;
 pub mod median_flow;
 pub mod pyramid;
-pub mod replay;
+pub mod scripted_user;
 #[cfg(test)]
 mod test_frames;
 
 pub use median_flow::{MedianFlow, MedianFlowParams};
-pub use replay::{replay, replay_with, FrameRecord, Replay, ReplayError, Restart};
+pub use scripted_user::{replay, replay_with, FrameRecord, Replay, ReplayError, Restart};
 
 use crate::geometry::BBox;
 use image::RgbImage;

@@ -3,6 +3,7 @@
 //! `AdamW` with no weight decay; on the CPU it runs as in-place kernels
 //! ([`crate::kernels::adam`]), elsewhere as candle's ops.
 
+use super::StateError;
 use crate::kernels::{self, adam::MomentUpdate, adam::ParamUpdate};
 use candle_core::backprop::GradStore;
 use candle_core::{Result, Tensor, Var};
@@ -156,13 +157,18 @@ impl Adam {
     /// Restores the state [`Adam::moments`] and [`Adam::steps`] described.
     /// Every moment must be present with its variable's shape, and nothing
     /// else; on any mismatch nothing is changed.
-    pub fn restore(&mut self, steps: u64, moments: &HashMap<String, Tensor>) -> Result<()> {
+    pub fn restore(
+        &mut self,
+        steps: u64,
+        moments: &HashMap<String, Tensor>,
+    ) -> std::result::Result<(), StateError> {
+        const WHAT: &str = "optimizer moments";
         if moments.len() != 2 * self.slots.len() {
-            candle_core::bail!(
-                "optimizer state has {} tensors, expected {}",
-                moments.len(),
-                2 * self.slots.len()
-            );
+            return Err(StateError::Count {
+                what: WHAT.into(),
+                got: moments.len(),
+                expected: 2 * self.slots.len(),
+            });
         }
         let mut pairs = Vec::with_capacity(self.slots.len());
         for s in &self.slots {
@@ -170,10 +176,15 @@ impl Adam {
                 let name = format!("{kind}.{}", s.name);
                 match moments.get(&name) {
                     Some(t) if t.shape() == s.var.shape() => Ok(t),
-                    Some(t) => {
-                        candle_core::bail!("{name}: shape {:?}, expected {:?}", t.shape(), s.var.shape())
-                    }
-                    None => candle_core::bail!("optimizer state lacks {name}"),
+                    Some(t) => Err(StateError::Shape {
+                        got: t.dims().to_vec(),
+                        expected: s.var.dims().to_vec(),
+                        name,
+                    }),
+                    None => Err(StateError::Missing {
+                        name,
+                        what: WHAT.into(),
+                    }),
                 }
             };
             pairs.push((get("m")?, get("v")?));
@@ -281,7 +292,9 @@ mod tests {
             .into_iter()
             .map(|(k, t)| Ok((k, t.copy()?)))
             .collect::<Result<_>>()?;
-        second.restore(first.steps(), &moments)?;
+        second
+            .restore(first.steps(), &moments)
+            .map_err(candle_core::Error::wrap)?;
         first.backward_step(&quadratic(&a)?)?;
         second.backward_step(&quadratic(&b)?)?;
         assert_eq!(

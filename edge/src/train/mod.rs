@@ -7,8 +7,10 @@ pub mod average;
 pub mod checkpoint;
 pub mod online;
 pub mod pretrain;
-pub mod replay;
+pub mod reservoir;
+mod state_error;
 pub mod voc;
 
 pub use adam::{Adam, AdamParams};
 pub use online::{Published, RoundNorm, Trainer};
+pub use state_error::StateError;

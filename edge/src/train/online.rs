@@ -9,7 +9,8 @@
 use super::adam::{Adam, AdamParams};
 use super::augment::{self, BatchAugment, Sample};
 use super::average::WeightAverage;
-use super::replay::{ReplayMode, Reservoir};
+use super::reservoir::{ReplayMode, Reservoir};
+use super::StateError;
 use crate::detect::detector::input_tensor;
 use crate::detect::encoding::{match_priors, MATCH_IOU};
 use crate::detect::priors::Prior;
@@ -215,26 +216,32 @@ impl Trainer {
     /// Replaces every variable with `weights`, which must hold exactly the
     /// trainer's names and shapes ([`Trainer::shapes`]); on a mismatch nothing
     /// is changed.
-    pub fn set_weights(&mut self, weights: &HashMap<String, Tensor>) -> Result<()> {
+    pub fn set_weights(&mut self, weights: &HashMap<String, Tensor>) -> std::result::Result<(), StateError> {
         let data = self.varmap.data().lock().expect("VarMap lock poisoned");
+        let what = || format!("variables of {}", self.config);
         if weights.len() != data.len() {
-            candle_core::bail!(
-                "{} tensors for the {} variables of {}",
-                weights.len(),
-                data.len(),
-                self.config
-            );
+            return Err(StateError::Count {
+                what: what(),
+                got: weights.len(),
+                expected: data.len(),
+            });
         }
         for (name, var) in data.iter() {
             match weights.get(name) {
                 Some(t) if t.dims() == var.dims() => {}
-                Some(t) => candle_core::bail!(
-                    "{name}: shape {:?}, {} expects {:?}",
-                    t.dims(),
-                    self.config,
-                    var.dims()
-                ),
-                None => candle_core::bail!("no tensor {name} for {}", self.config),
+                Some(t) => {
+                    return Err(StateError::Shape {
+                        name: name.clone(),
+                        got: t.dims().to_vec(),
+                        expected: var.dims().to_vec(),
+                    })
+                }
+                None => {
+                    return Err(StateError::Missing {
+                        name: name.clone(),
+                        what: what(),
+                    })
+                }
             }
         }
         for (name, var) in data.iter() {
@@ -503,7 +510,7 @@ mod tests {
             // Each round draws its own augmentation, so losses go up and down.
             let train = || -> Result<Vec<f32>> {
                 let mut trainer = new()?.with_round_norm(norm);
-                trainer.set_weights(&start)?;
+                trainer.set_weights(&start).map_err(candle_core::Error::wrap)?;
                 (0..6).map(|_| trainer.round(&frame, target)).collect()
             };
             let (ours, reference) = (train()?, crate::kernels::with_reference_ops(train)?);

@@ -1,4 +1,5 @@
-//! Replay of past training events in the online batch (beyond the paper).
+//! The reservoir of past training events that the online batch replays
+//! (beyond the paper).
 //!
 //! The paper's batch is four views of one frame, and consecutive frames are
 //! near-duplicates: a stretch of rounds on a large, close target fits the

@@ -127,6 +127,26 @@ fn tracker_replay_on_a_rendered_sequence_clicks_and_scores() {
     );
     // Every target frame is either a click frame or scored.
     assert_eq!(run.clicks() + run.scored_frames(), target_frames);
-    let mean = run.mean_iou().unwrap_or(0.0);
-    assert!((0.0..=1.0).contains(&mean));
+    // The rendered car is textured and the camera follows it: the tracker
+    // holds it through most frames, where a box left at the start would not.
+    let mean = run.mean_iou().expect("frames were scored");
+    assert!(
+        mean >= 0.6 && run.clicks() * 4 <= target_frames,
+        "mean IoU {mean:.3} with {} clicks over {target_frames} target frames",
+        run.clicks()
+    );
+    let standing: f64 = {
+        let first = seq.groundtruth().iter().flatten().next().expect("a target frame");
+        let scored: Vec<f64> = run
+            .records
+            .iter()
+            .filter(|r| r.iou.is_some())
+            .map(|r| seq.truth(r.frame).map_or(0.0, |t| t.iou(first)))
+            .collect();
+        scored.iter().sum::<f64>() / scored.len() as f64
+    };
+    assert!(
+        mean > standing,
+        "tracked {mean:.3} against a box left standing {standing:.3}"
+    );
 }

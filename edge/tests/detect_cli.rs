@@ -70,4 +70,22 @@ fn detect_writes_a_readable_csv_for_every_frame() {
         .unwrap();
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("none"));
+
+    // Unlabelled footage, part of it, and a threshold: only frame 2's
+    // confident boxes, numbered in the folder.
+    std::fs::remove_file(seq.join("groundtruth.txt")).unwrap();
+    let part = dir.path().join("part.csv");
+    let out = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
+        .args(["detect", "--frames", "2..2", "--min-score", "0.3", "--seq"])
+        .arg(&seq)
+        .arg("--weights")
+        .arg(&weights)
+        .arg("--out")
+        .arg(&part)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let part = read_detections(&part, frames).unwrap();
+    assert!(!part.is_empty() && part.len() < detections.len());
+    assert!(part.iter().all(|d| d.index == 1 && d.score >= 0.3));
 }

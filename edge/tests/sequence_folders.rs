@@ -209,3 +209,58 @@ fn inspect_reports_errors_on_stderr_with_nonzero_exit() {
     // A 3x4 px target in a 1280x720 frame: no default box of SSD300 fits it.
     assert_eq!(v["prior_coverage"], 0.0);
 }
+
+#[test]
+fn unlabelled_folders_open_for_reading_but_not_for_scoring() {
+    let tmp = tempfile::tempdir().unwrap();
+    otb_folder(tmp.path(), 3, "1,2,3,4\n1,2,3,4\n1,2,3,4\n");
+    fs::remove_file(tmp.path().join("groundtruth_rect.txt")).unwrap();
+    let seq = Sequence::open_unlabelled(tmp.path()).unwrap();
+    assert!(!seq.is_labelled());
+    assert_eq!(seq.len(), 3);
+    assert!(seq.groundtruth().iter().all(Option::is_none));
+    assert!(open_err(tmp.path()).contains("no groundtruth.txt"));
+}
+
+#[test]
+fn a_frame_range_keeps_those_frames_and_counts_in_the_folder() {
+    let tmp = tempfile::tempdir().unwrap();
+    otb_folder(
+        tmp.path(),
+        5,
+        "1,1,9,9\n2,2,9,9\n3,3,9,9\nNaN,NaN,NaN,NaN\n5,5,9,9\n",
+    );
+    let seq = Sequence::open(tmp.path()).unwrap();
+    let part = seq.select("2..4".parse().unwrap()).unwrap();
+    assert_eq!((part.len(), part.first_frame()), (3, 1));
+    assert_eq!(part.truth(0), Some(BBox::new(2.0, 2.0, 9.0, 9.0)));
+    assert_eq!(part.truth(2), None);
+    assert_eq!(
+        part.frame(0).unwrap().get_pixel(0, 0)[0],
+        frame(1280, 720, 1).get_pixel(0, 0)[0]
+    );
+    let tail = Sequence::open(tmp.path())
+        .unwrap()
+        .select("4..".parse().unwrap())
+        .unwrap();
+    assert_eq!((tail.len(), tail.first_frame()), (2, 3));
+    let err = Sequence::open(tmp.path())
+        .unwrap()
+        .select("3..9".parse().unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("3..9") && err.contains("1..5"), "{err}");
+}
+
+#[test]
+fn a_folder_of_frames_is_refused_naming_the_sequence_folder() {
+    let tmp = tempfile::tempdir().unwrap();
+    otb_folder(tmp.path(), 1, "1,2,3,4\n");
+    let err = Sequence::open_unlabelled(tmp.path().join("img"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("holds the frames themselves") && err.ends_with(&tmp.path().display().to_string()),
+        "{err}"
+    );
+}

@@ -208,10 +208,8 @@ fn toot_compare_sets_p_f_to_the_lowest_p_max_and_writes_the_table() {
         .iter()
         .map(|s| s["strategy"].as_str().unwrap())
         .collect();
-    assert_eq!(
-        names,
-        ["bbox", "click", "track", "track+reacquire", "track+select"]
-    );
+    // track+reacquire is opt-in: it never fires on the built-in scenarios.
+    assert_eq!(names, ["bbox", "click", "track", "track+select"]);
     let paper = &strategies[..3];
     let p_f = scenario["p_f"].as_f64().unwrap();
     let lowest = paper
@@ -231,8 +229,8 @@ fn toot_compare_sets_p_f_to_the_lowest_p_max_and_writes_the_table() {
         assert!(dir.join("rounds.csv").is_file() && dir.join("model.safetensors").is_file());
     }
     let table = std::fs::read_to_string(out.join("table.md")).unwrap();
-    // Header, five strategies, a blank line and the coverage line.
-    assert_eq!(table.lines().count(), 2 + 5 + 2);
+    // Header, four strategies, a blank line and the coverage line.
+    assert_eq!(table.lines().count(), 2 + 4 + 2);
     let coverage = scenario["test_coverage"].as_f64().unwrap();
     let line = format!(": seq {:.0} %.\n", 100.0 * coverage);
     assert!(coverage > 0.0 && table.ends_with(&line), "{table}");
@@ -243,4 +241,37 @@ fn toot_compare_sets_p_f_to_the_lowest_p_max_and_writes_the_table() {
         let image = image::open(out.join(figure)).unwrap_or_else(|e| panic!("{figure}: {e}"));
         assert_eq!((image.width(), image.height()), plot::SIZE, "{figure}");
     }
+}
+
+#[test]
+fn a_quick_toot_runs_once_unless_told_and_reads_part_of_a_folder() {
+    let (dir, seq, weights) = setup();
+    let out = dir.path().join("out");
+    let json = json_of(
+        edge(
+            &[
+                "toot",
+                "--strategy",
+                "bbox",
+                "--split",
+                "0.5",
+                "--frames",
+                "3..10",
+                "--quick",
+                "--json",
+            ],
+            &seq,
+            &out,
+        ),
+        &weights,
+    );
+    assert_eq!(json["runs"], 1, "{json}");
+    // Frames 3..10 split in half: frames 3-6 train, 7-10 test.
+    let rounds = std::fs::read_to_string(out.join("rounds.csv")).unwrap();
+    let trained: Vec<&str> = rounds
+        .lines()
+        .skip(2)
+        .map(|l| l.split(',').nth(2).unwrap())
+        .collect();
+    assert_eq!(trained, ["3", "4", "5", "6"], "{rounds}");
 }

@@ -101,3 +101,60 @@ fn track_init_click_and_region_restart_from_the_segmenter() {
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("none.safetensors"));
 }
+
+#[test]
+fn track_follows_a_box_on_unlabelled_footage_over_part_of_a_folder() {
+    let tmp = tempfile::tempdir().unwrap();
+    let frames = 6;
+    let writer = SequenceWriter::create(tmp.path(), frames).unwrap();
+    for i in 0..frames {
+        writer.write_frame(i, &frame(2.0 * i as f64)).unwrap();
+    }
+    writer.finish(&vec![None; frames], None).unwrap();
+    std::fs::remove_file(tmp.path().join("groundtruth.txt")).unwrap();
+    let track = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
+            .arg("track")
+            .args(args)
+            .arg("--seq")
+            .arg(tmp.path())
+            .output()
+            .unwrap()
+    };
+    let scored = track(&["--json"]);
+    assert!(!scored.status.success());
+    assert!(String::from_utf8_lossy(&scored.stderr).contains("--init-box"));
+
+    let records = tmp.path().join("records.csv");
+    let out = track(&[
+        "--json",
+        "--init-box",
+        "52,40,40,30",
+        "--frames",
+        "2..5",
+        "--records",
+        records.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        (json["frames"].as_u64(), json["tracked_frames"].as_u64()),
+        (Some(4), Some(4)),
+        "{json}"
+    );
+    assert!(json["lost_at"].is_null(), "{json}");
+    let csv = std::fs::read_to_string(&records).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert!(
+        rows[0].starts_with("2,1,52.00,40.00,"),
+        "the folder's frame numbers: {csv}"
+    );
+    // The texture moves 2 px a frame: the box follows it to frame 5.
+    let last: Vec<f64> = rows[3]
+        .split(',')
+        .skip(2)
+        .take(1)
+        .map(|x| x.parse().unwrap())
+        .collect();
+    assert!((last[0] - 58.0).abs() < 1.0, "{csv}");
+}

@@ -1,8 +1,8 @@
 //! `clickbait-edge ap --detections FILE.csv --seq DIR [--json]`.
 
 use anyhow::Context;
-use clickbait_edge::metrics::{lookalike_confusion, read_detections, voc07_ap};
-use clickbait_edge::sequence::Sequence;
+use clickbait_edge::metrics::{lookalike_confusion, read_detections, voc07_ap, Detection};
+use clickbait_edge::sequence::FrameRange;
 use std::path::PathBuf;
 
 /// Arguments of `ap`.
@@ -14,6 +14,10 @@ pub struct Args {
     /// Sequence folder whose ground truth the detections are scored against.
     #[arg(long)]
     seq: PathBuf,
+    /// Score only frames A..B of the folder (1-based, inclusive; `A..` to
+    /// its last frame): the detections on other frames are left out.
+    #[arg(long, value_name = "A..B")]
+    frames: Option<FrameRange>,
     /// Print one JSON object `{"ap", "positives", "detections"}` instead of
     /// text; with a folder that marks its look-alikes (`lookalikes.txt`), also
     /// `"lookalikes": {"ap_without_lookalikes", "on_lookalikes", "top_true",
@@ -24,9 +28,22 @@ pub struct Args {
 
 /// Scores the detections with VOC2007 11-point AP and prints the result.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let seq = Sequence::open(&args.seq)
-        .with_context(|| format!("reading sequence folder {}", args.seq.display()))?;
-    let detections = read_detections(&args.detections, seq.len()).context("reading detections")?;
+    // The CSV numbers frames in the whole folder, whatever part is scored.
+    let folder = super::open_sequence(&args.seq, None)?;
+    let detections = read_detections(&args.detections, folder.len()).context("reading detections")?;
+    let seq = match args.frames {
+        Some(range) => super::open_sequence(&args.seq, Some(range))?,
+        None => folder,
+    };
+    let (first, len) = (seq.first_frame(), seq.len());
+    let detections: Vec<Detection> = detections
+        .into_iter()
+        .filter(|d| (first..first + len).contains(&d.index))
+        .map(|d| Detection {
+            index: d.index - first,
+            ..d
+        })
+        .collect();
     let result = voc07_ap(seq.groundtruth(), &detections);
     let confusion = seq
         .lookalikes()

@@ -1,10 +1,9 @@
 //! `clickbait-edge inspect --seq DIR [--model NAME] [--json]`.
 
-use anyhow::Context;
 use clickbait_edge::detect::encoding::coverage;
 use clickbait_edge::detect::SsdConfig;
 use clickbait_edge::geometry::BBox;
-use clickbait_edge::sequence::Sequence;
+use clickbait_edge::sequence::FrameRange;
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -14,6 +13,10 @@ pub struct Args {
     /// Sequence folder (img/ + groundtruth.txt).
     #[arg(long)]
     seq: PathBuf,
+    /// Only frames A..B of the folder (1-based, inclusive; `A..` to its
+    /// last frame).
+    #[arg(long, value_name = "A..B")]
+    frames: Option<FrameRange>,
     /// Detector whose default boxes the targets are held against
     /// (`prior_coverage`: the share of targets one of its boxes fits at
     /// SSD's matching IoU 0.5, frames resized to its input).
@@ -26,8 +29,7 @@ pub struct Args {
 
 /// Validates the folder and prints its summary.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let seq = Sequence::open(&args.seq)
-        .with_context(|| format!("reading sequence folder {}", args.seq.display()))?;
+    let seq = super::open_sequence(&args.seq, args.frames)?;
     let (width, height) = seq.size();
     let target_frames = seq.groundtruth().iter().filter(|b| b.is_some()).count();
     let sizes: Vec<f64> = seq.groundtruth().iter().flatten().map(|b| b.w.max(b.h)).collect();

@@ -15,7 +15,10 @@ pub mod toot;
 pub mod toot_compare;
 pub mod track;
 
+use anyhow::Context;
 use clickbait_edge::detect::SsdConfig;
+use clickbait_edge::sequence::{FrameRange, Sequence};
+use std::path::Path;
 
 /// Prints `value` as the single JSON object a `--json` command writes to stdout.
 pub fn print_json(value: &serde_json::Value) -> anyhow::Result<()> {
@@ -30,6 +33,31 @@ pub fn create_parent(file: &std::path::Path) -> anyhow::Result<()> {
             std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("creating {}: {e}", dir.display()))
         }
         _ => Ok(()),
+    }
+}
+
+/// Opens the sequence folder `dir`, which must have its ground truth, and
+/// keeps only `frames` of it when given.
+pub fn open_sequence(dir: &Path, frames: Option<FrameRange>) -> anyhow::Result<Sequence> {
+    select(Sequence::open(dir), dir, frames)
+}
+
+/// Opens the sequence folder `dir` with or without a ground truth
+/// (unlabelled footage), keeping only `frames` of it when given.
+pub fn open_unlabelled(dir: &Path, frames: Option<FrameRange>) -> anyhow::Result<Sequence> {
+    select(Sequence::open_unlabelled(dir), dir, frames)
+}
+
+fn select(
+    opened: Result<Sequence, clickbait_edge::sequence::SequenceError>,
+    dir: &Path,
+    frames: Option<FrameRange>,
+) -> anyhow::Result<Sequence> {
+    let context = || format!("reading sequence folder {}", dir.display());
+    let seq = opened.with_context(context)?;
+    match frames {
+        Some(range) => seq.select(range).with_context(context),
+        None => Ok(seq),
     }
 }
 

@@ -1,6 +1,7 @@
 //! `clickbait-edge toot --train DIR --test DIR --strategy bbox|click|track|...
 //! [--runs N] [--seed N] [--eval-every K] [--p-f P] --out OUT [--json]` (or
-//! `--seq DIR --split F`): the ToOT benchmark of one strategy, writing
+//! `--seq DIR --split F`; `--train-frames`, `--test-frames` and `--frames`
+//! take part of a folder): the ToOT benchmark of one strategy, writing
 //! `OUT/rounds.csv` and `OUT/model.safetensors` (run 1's final weights).
 //! The pieces `toot-compare` shares live here too.
 
@@ -8,7 +9,7 @@ use anyhow::{bail, Context};
 use clap::builder::TypedValueParser as _;
 use clickbait_edge::detect;
 use clickbait_edge::segment::{self, Segmenter};
-use clickbait_edge::sequence::Sequence;
+use clickbait_edge::sequence::{FrameRange, Sequence};
 use clickbait_edge::toot::{rounds, Benchmark, Outcome, StartingWeights, Strategy, TestSet, TrainPhase};
 use clickbait_edge::train::augment::{BatchAugment, DuplicateView};
 use clickbait_edge::train::reservoir::ReplayMode;
@@ -25,6 +26,8 @@ const QUICK_TEST_FRAMES: usize = 8;
 const QUICK_EVAL_EVERY: usize = 4;
 /// The evaluation grid by default, in train frames.
 const EVAL_EVERY: usize = 25;
+/// Runs averaged by default: the paper's five (one with `--quick`).
+const RUNS: usize = 5;
 
 /// Parses a strategy by its name ([`Strategy::name`]), listing every name
 /// in the help and in the error for an unknown one.
@@ -63,12 +66,23 @@ pub struct PhaseArgs {
     /// The train phase's sequence folder.
     #[arg(long, requires = "test", conflicts_with = "seq")]
     train: Option<PathBuf>,
+    /// With `--train`: only its frames A..B train (1-based, inclusive; `A..`
+    /// to its last frame).
+    #[arg(long, value_name = "A..B", requires = "train")]
+    train_frames: Option<FrameRange>,
     /// The test phase's sequence folder.
     #[arg(long, requires = "train")]
     test: Option<PathBuf>,
+    /// With `--test`: only its frames A..B test.
+    #[arg(long, value_name = "A..B", requires = "test")]
+    test_frames: Option<FrameRange>,
     /// One sequence folder split in time by `--split`.
     #[arg(long, requires = "split")]
     seq: Option<PathBuf>,
+    /// With `--seq`: only its frames A..B are split (1-based, inclusive;
+    /// `A..` to its last frame).
+    #[arg(long, value_name = "A..B", requires = "seq")]
+    frames: Option<FrameRange>,
     /// With `--seq`: the share of its frames (first ones) that train; the
     /// rest test.
     #[arg(long, requires = "seq")]
@@ -91,8 +105,10 @@ impl PhaseArgs {
     /// Opens the folders.
     pub fn open(&self) -> anyhow::Result<Phases> {
         match (&self.train, &self.test, &self.seq, self.split) {
-            (Some(train), Some(test), _, _) => Phases::two(train, test),
-            (_, _, Some(seq), Some(share)) => Phases::split(seq, share),
+            (Some(train), Some(test), _, _) => {
+                Phases::two((train, self.train_frames), (test, self.test_frames))
+            }
+            (_, _, Some(seq), Some(share)) => Phases::split(seq, self.frames, share),
             _ => bail!("give --train DIR --test DIR, or --seq DIR --split F"),
         }
     }
@@ -101,9 +117,10 @@ impl PhaseArgs {
 /// The options of the runs, shared by `toot` and `toot-compare`.
 #[derive(clap::Args)]
 pub struct RunArgs {
-    /// Runs averaged, seeds `seed`, `seed + 1`, ...
-    #[arg(long, default_value_t = 5)]
-    runs: usize,
+    /// Runs averaged, seeds `seed`, `seed + 1`, ...; 5 (the paper's) by
+    /// default, 1 with `--quick`.
+    #[arg(long)]
+    runs: Option<usize>,
     /// Seed of the first run's augmentation.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -188,7 +205,7 @@ impl Models {
 impl RunArgs {
     /// Runs averaged.
     pub fn runs(&self) -> usize {
-        self.runs
+        self.runs.unwrap_or(if self.quick { 1 } else { RUNS })
     }
 
     /// Which views replay past events; `--replay-batch` needs a reservoir.
@@ -275,7 +292,7 @@ impl RunArgs {
     ) -> anyhow::Result<Outcome> {
         let bench = Benchmark {
             strategy,
-            runs: self.runs,
+            runs: self.runs(),
             seed: self.seed,
             eval_every: self.eval_every(),
             p_f,
@@ -286,7 +303,7 @@ impl RunArgs {
                 bar.set_message(format!(
                     "{} run {run}/{}: AP {p:.3} after {} rounds",
                     strategy.name(),
-                    self.runs,
+                    self.runs(),
                     row.round
                 ));
             }
@@ -328,8 +345,20 @@ fn evenly_spaced(range: Range<usize>, count: usize) -> Vec<usize> {
     (0..count).map(|k| range.start + k * len / count).collect()
 }
 
-fn open(dir: &Path) -> anyhow::Result<Sequence> {
-    Sequence::open(dir).with_context(|| format!("reading sequence folder {}", dir.display()))
+/// The 0-based frames of `seq` that `range` names (all of them without one).
+fn span(seq: &Sequence, range: Option<FrameRange>) -> anyhow::Result<Range<usize>> {
+    let len = seq.len();
+    let Some(range) = range else {
+        return Ok(0..len);
+    };
+    let last = range.last.unwrap_or(len);
+    if last > len {
+        bail!(
+            "{}: frames {range} asked for, the folder has frames 1..{len}",
+            seq.dir().display()
+        );
+    }
+    Ok(range.first - 1..last)
 }
 
 /// The train and test phases: two folders, or one split in time.
@@ -343,21 +372,30 @@ pub struct Phases {
 }
 
 impl Phases {
-    /// The train phase in `train`, the test phase in `test`.
-    pub fn two(train: &Path, test: &Path) -> anyhow::Result<Self> {
-        let (train, test) = (open(train)?, open(test)?);
+    /// The train phase in `train`, the test phase in `test`, each the
+    /// folder's frames in its range (all without one).
+    pub fn two(
+        train: (&Path, Option<FrameRange>),
+        test: (&Path, Option<FrameRange>),
+    ) -> anyhow::Result<Self> {
+        let (train_seq, test_seq) = (
+            super::open_sequence(train.0, None)?,
+            super::open_sequence(test.0, None)?,
+        );
         Ok(Self {
-            train_frames: 0..train.len(),
-            test_frames: 0..test.len(),
-            train,
-            test: Some(test),
+            train_frames: span(&train_seq, train.1)?,
+            test_frames: span(&test_seq, test.1)?,
+            train: train_seq,
+            test: Some(test_seq),
         })
     }
 
-    /// The first `share` of `seq`'s frames train, the rest test.
-    fn split(seq: &Path, share: f64) -> anyhow::Result<Self> {
-        let seq = open(seq)?;
-        let len = seq.len();
+    /// The first `share` of `seq`'s frames in `frames` (all without it)
+    /// train, the rest test.
+    fn split(seq: &Path, frames: Option<FrameRange>, share: f64) -> anyhow::Result<Self> {
+        let seq = super::open_sequence(seq, None)?;
+        let frames = span(&seq, frames)?;
+        let len = frames.len();
         let cut = (share * len as f64).round() as usize;
         if !(share > 0.0 && share < 1.0) || cut == 0 || cut == len {
             bail!("--split {share}: need a share in (0, 1) that leaves frames on both sides");
@@ -365,8 +403,8 @@ impl Phases {
         Ok(Self {
             train: seq,
             test: None,
-            train_frames: 0..cut,
-            test_frames: cut..len,
+            train_frames: frames.start..frames.start + cut,
+            test_frames: frames.start + cut..frames.end,
         })
     }
 

@@ -31,9 +31,11 @@ pub struct Args {
     phases: PhaseArgs,
     #[command(flatten)]
     run: RunArgs,
-    /// The strategies to run, comma-separated; all by default. The paper's
-    /// (bbox, click, track) set `P_f` when any of them runs.
-    #[arg(long, value_delimiter = ',', value_parser = strategy_parser(), default_values_t = Strategy::ALL)]
+    /// The strategies to run, comma-separated; by default all but
+    /// track+reacquire, which never fires on the built-in scenarios (add it
+    /// to run it). The paper's (bbox, click, track) set `P_f` when any of
+    /// them runs.
+    #[arg(long, value_delimiter = ',', value_parser = strategy_parser(), default_values_t = Strategy::DEFAULT)]
     strategies: Vec<Strategy>,
     /// Benchmarks run at once; one per core by default (a round alternates
     /// between serial work and the parallel kernels, so one benchmark keeps
@@ -70,7 +72,7 @@ fn scenarios(args: &Args) -> anyhow::Result<Vec<(String, Phases)>> {
                 data.join(format!("{name}-train")),
                 data.join(format!("{name}-test")),
             );
-            let phases = Phases::two(&train, &test).with_context(|| {
+            let phases = Phases::two((&train, None), (&test, None)).with_context(|| {
                 format!(
                     "{name} (render it with `clickbait-edge scenario --all --out {}`)",
                     data.display()

@@ -1,11 +1,14 @@
 //! `clickbait-edge track --seq DIR [--init gt|click|region] [--restart-every N] [--json]`:
-//! the scripted user replays a sequence folder through Median Flow.
+//! the scripted user replays a sequence folder through Median Flow; with
+//! `--init-box X,Y,W,H` the tracker follows one box instead, on footage with
+//! or without ground truth.
 
 use anyhow::Context;
 use clickbait_edge::detect;
+use clickbait_edge::geometry::BBox;
 use clickbait_edge::segment::{SegmentError, DEFAULT_WEIGHTS};
-use clickbait_edge::sequence::Sequence;
-use clickbait_edge::track::{replay_with, MedianFlow, MedianFlowParams, Replay, Restart};
+use clickbait_edge::sequence::{FrameRange, Sequence};
+use clickbait_edge::track::{follow, replay_with, MedianFlow, MedianFlowParams, Replay, Restart};
 use serde_json::json;
 use std::convert::Infallible;
 use std::path::PathBuf;
@@ -25,12 +28,24 @@ enum Init {
 /// Arguments of `track`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Sequence folder (img/ + groundtruth.txt).
+    /// Sequence folder (img/ + groundtruth.txt; with --init-box the ground
+    /// truth is not needed).
     #[arg(long)]
     seq: PathBuf,
+    /// Only frames A..B of the folder (1-based, inclusive; `A..` to its
+    /// last frame); --records keeps the folder's frame numbers.
+    #[arg(long, value_name = "A..B")]
+    frames: Option<FrameRange>,
     /// Box each click starts the tracker from.
     #[arg(long, value_enum, default_value_t = Init::Gt)]
     init: Init,
+    /// No scripted user: start the tracker on the first frame from this box
+    /// (pixels) and follow it until it fails. Nothing is scored, so
+    /// unlabelled footage works; prints the frames tracked and where the
+    /// target was lost.
+    #[arg(long, value_name = "X,Y,W,H", value_parser = super::parse::bbox,
+          conflicts_with_all = ["init", "restart_every"])]
+    init_box: Option<BBox>,
     /// Segmenter weights for `--init click|region`; the shipped
     /// models/segmenter.safetensors by default.
     #[arg(long)]
@@ -54,7 +69,13 @@ pub struct Args {
     /// the restarts' fresh boxes.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     restart_every: Option<u32>,
-    /// Print one JSON object instead of text.
+    /// Print one JSON object instead of text: `frames`, `target_frames`,
+    /// `scored_frames` (target frames that are not click frames),
+    /// `clicks`, `mean_iou` and `success_050` (the share of scored frames at
+    /// IoU >= 0.5), `fps` (tracker inits and updates per second of their own
+    /// time), `threads`. With --init-box: `frames`, `tracked_frames`,
+    /// `lost_at` (the 1-based frame of the first failure, or null), `fps`,
+    /// `threads`.
     #[arg(long)]
     json: bool,
     #[command(flatten)]
@@ -210,8 +231,9 @@ fn replay_with_clicks(args: &Args, seq: &Sequence, tracker: &mut MedianFlow) -> 
     }
 }
 
-/// The replay's per-frame records as CSV (see `--records`).
-fn records_csv(run: &Replay) -> String {
+/// The replay's per-frame records as CSV (see `--records`), frames numbered
+/// 1-based in the folder, `first` its index of the run's frame 0.
+fn records_csv(run: &Replay, first: usize) -> String {
     let mut csv = String::from("frame,clicked,x,y,w,h,failure,iou\n");
     for r in &run.records {
         let (bbox, failure) = match &r.tracker {
@@ -223,24 +245,48 @@ fn records_csv(run: &Replay) -> String {
             None => (",,,".into(), String::new()),
         };
         let iou = r.iou.map_or(String::new(), |v| format!("{v:.4}"));
-        csv += &format!("{},{},{bbox},{failure},{iou}\n", r.frame + 1, u8::from(r.clicked));
+        csv += &format!(
+            "{},{},{bbox},{failure},{iou}\n",
+            first + r.frame + 1,
+            u8::from(r.clicked)
+        );
     }
     csv
 }
 
-/// Replays the folder and prints the contract's figures.
+/// Replays the folder and prints the contract's figures (or, with
+/// `--init-box`, follows the box and prints how far it got).
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let seq = Sequence::open(&args.seq)
-        .with_context(|| format!("reading sequence folder {}", args.seq.display()))?;
+    let seq = match args.init_box {
+        Some(_) => super::open_unlabelled(&args.seq, args.frames)?,
+        None => super::open_sequence(&args.seq, args.frames).context(
+            "the scripted user clicks on the ground truth; to track unlabelled footage give --init-box X,Y,W,H",
+        )?,
+    };
     let params = args.tuning.params();
     let mut tracker = match args.threads {
         Some(threads) => MedianFlow::with_threads(params, threads.into()),
         None => MedianFlow::new(params),
     };
-    let run = replay_with_clicks(&args, &seq, &mut tracker)?;
+    let run = match args.init_box {
+        Some(start) => {
+            follow(&seq, &mut tracker, start).with_context(|| format!("tracking {}", args.seq.display()))?
+        }
+        None => replay_with_clicks(&args, &seq, &mut tracker)?,
+    };
     if let Some(path) = &args.records {
-        std::fs::write(path, records_csv(&run)).with_context(|| format!("writing {}", path.display()))?;
+        super::create_parent(path)?;
+        std::fs::write(path, records_csv(&run, seq.first_frame()))
+            .with_context(|| format!("writing {}", path.display()))?;
     }
+    match args.init_box {
+        Some(_) => print_followed(&args, &seq, &run, tracker.threads()),
+        None => print_replayed(&args, &seq, &run, tracker.threads()),
+    }
+}
+
+/// The contract's figures of a scripted-user replay.
+fn print_replayed(args: &Args, seq: &Sequence, run: &Replay, threads: usize) -> anyhow::Result<()> {
     let summary = json!({
         "frames": seq.len(),
         "target_frames": run.target_frames,
@@ -249,21 +295,53 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "mean_iou": run.mean_iou(),
         "success_050": run.success(0.5),
         "fps": run.calls_per_second(),
-        "threads": tracker.threads(),
+        "threads": threads,
     });
     if args.json {
-        super::print_json(&summary)
-    } else {
-        println!(
-            "{}: {} clicks over {} target frames, {} scored, mean IoU {:.3}, success@0.5 {:.3}, {:.0} fps",
-            args.seq.display(),
-            run.clicks(),
-            run.target_frames,
-            run.scored_frames(),
-            run.mean_iou().unwrap_or(0.0),
-            run.success(0.5).unwrap_or(0.0),
-            run.calls_per_second(),
-        );
-        Ok(())
+        return super::print_json(&summary);
     }
+    println!(
+        "{}: {} clicks over {} target frames, {} scored, mean IoU {:.3}, success@0.5 {:.3}, {:.0} fps",
+        args.seq.display(),
+        run.clicks(),
+        run.target_frames,
+        run.scored_frames(),
+        run.mean_iou().unwrap_or(0.0),
+        run.success(0.5).unwrap_or(0.0),
+        run.calls_per_second(),
+    );
+    Ok(())
+}
+
+/// How far a box was followed: the frames with a box and the first failure.
+fn print_followed(args: &Args, seq: &Sequence, run: &Replay, threads: usize) -> anyhow::Result<()> {
+    let tracked = run
+        .records
+        .iter()
+        .filter(|r| matches!(r.tracker, Some(Ok(_))))
+        .count();
+    let lost = run.records.iter().find_map(|r| match r.tracker {
+        Some(Err(why)) => Some((seq.first_frame() + r.frame + 1, why)),
+        _ => None,
+    });
+    if args.json {
+        return super::print_json(&json!({
+            "frames": seq.len(),
+            "tracked_frames": tracked,
+            "lost_at": lost.map(|(frame, _)| frame),
+            "fps": run.calls_per_second(),
+            "threads": threads,
+        }));
+    }
+    let ending = match lost {
+        Some((frame, why)) => format!("lost at frame {frame} ({why})"),
+        None => "held to the end".into(),
+    };
+    println!(
+        "{}: tracked {tracked} of {} frames, {ending}, {:.0} fps",
+        args.seq.display(),
+        seq.len(),
+        run.calls_per_second(),
+    );
+    Ok(())
 }

@@ -19,10 +19,12 @@
 //! per frame) but decodes pixels only when a frame is asked for, keeping a few
 //! recent frames in a bounded cache. [`SequenceWriter`] writes the same layout.
 
+mod frame_range;
 mod groundtruth;
 mod reader;
 mod writer;
 
+pub use frame_range::{FrameRange, FrameRangeError};
 pub use groundtruth::{format_groundtruth_line, format_lookalikes_line, parse_groundtruth, parse_lookalikes};
 pub use reader::Sequence;
 pub use writer::SequenceWriter;
@@ -74,9 +76,29 @@ pub enum SequenceError {
     /// `img/` holds no frame.
     #[error("{0}: no frames (.jpg, .jpeg or .png) found")]
     NoFrames(PathBuf),
-    /// Neither `groundtruth.txt` nor `groundtruth_rect.txt` exists.
-    #[error("{0}: no groundtruth.txt or groundtruth_rect.txt")]
+    /// Neither `groundtruth.txt` nor `groundtruth_rect.txt` exists, and the
+    /// reader needs the target's boxes (to score or train).
+    #[error("{0}: no groundtruth.txt or groundtruth_rect.txt, which scoring and training need")]
     NoGroundTruth(PathBuf),
+    /// The folder given is a folder of frames, not a sequence folder holding
+    /// one in `img/`.
+    #[error("{path} holds the frames themselves; pass the sequence folder that holds img/: {parent}")]
+    FramesFolder {
+        /// The folder given.
+        path: PathBuf,
+        /// Its parent, the sequence folder meant.
+        parent: PathBuf,
+    },
+    /// A `--frames` range outside the folder's frames.
+    #[error("{path}: frames {range} asked for, the folder has frames 1..{len}")]
+    Frames {
+        /// The sequence folder.
+        path: PathBuf,
+        /// The range asked for.
+        range: FrameRange,
+        /// Frames in the folder.
+        len: usize,
+    },
     /// A frame file could not be decoded (or its header read).
     #[error("{path}: unreadable frame: {source}")]
     Frame {

@@ -1,8 +1,8 @@
 //! Opening a sequence folder and decoding its frames on demand.
 
 use super::{
-    parse_groundtruth, parse_lookalikes, Metadata, SequenceError, GROUNDTRUTH, GROUNDTRUTH_RECT, IMG_DIR,
-    LOOKALIKES, METADATA,
+    parse_groundtruth, parse_lookalikes, FrameRange, Metadata, SequenceError, GROUNDTRUTH, GROUNDTRUTH_RECT,
+    IMG_DIR, LOOKALIKES, METADATA,
 };
 use crate::geometry::BBox;
 use image::RgbImage;
@@ -23,6 +23,10 @@ const DEFAULT_CACHE: usize = 8;
 pub struct Sequence {
     dir: PathBuf,
     frames: Vec<PathBuf>,
+    /// 0-based index in the folder of `frames[0]` (not 0 after [`Sequence::select`]).
+    first: usize,
+    /// Whether the folder has a ground-truth file.
+    labelled: bool,
     groundtruth: Vec<Option<BBox>>,
     lookalikes: Option<Vec<Vec<BBox>>>,
     width: u32,
@@ -35,19 +39,35 @@ pub struct Sequence {
 impl Sequence {
     /// Opens and validates `dir` (see the [module docs](super)): every frame
     /// must exist, carry a readable header of the same size as the first and
-    /// not be truncated; the ground truth must parse and have one line per
-    /// frame. Errors name the file and line.
+    /// not be truncated; the ground truth must exist, parse and have one line
+    /// per frame. Errors name the file and line.
     pub fn open(dir: impl AsRef<Path>) -> Result<Self, SequenceError> {
+        let seq = Self::open_unlabelled(dir)?;
+        if !seq.labelled {
+            return Err(SequenceError::NoGroundTruth(seq.dir));
+        }
+        Ok(seq)
+    }
+
+    /// Opens and validates `dir` as [`Sequence::open`] does, but reads a
+    /// folder without a ground-truth file too (unlabelled footage): every
+    /// frame then has no target box and [`Sequence::is_labelled`] is false.
+    pub fn open_unlabelled(dir: impl AsRef<Path>) -> Result<Self, SequenceError> {
         let dir = dir.as_ref().to_path_buf();
-        let frames = list_frames(&dir.join(IMG_DIR))?;
+        let frames = list_frames(&dir)?;
         let gt_path = [GROUNDTRUTH, GROUNDTRUTH_RECT]
             .iter()
             .map(|name| dir.join(name))
-            .find(|p| p.is_file())
-            .ok_or_else(|| SequenceError::NoGroundTruth(dir.clone()))?;
-        let text = fs::read_to_string(&gt_path).map_err(SequenceError::io(&gt_path))?;
-        let groundtruth = parse_groundtruth(&text, &gt_path)?;
-        SequenceError::check_line_count(&gt_path, groundtruth.len(), frames.len())?;
+            .find(|p| p.is_file());
+        let groundtruth = match &gt_path {
+            Some(gt_path) => {
+                let text = fs::read_to_string(gt_path).map_err(SequenceError::io(gt_path))?;
+                let groundtruth = parse_groundtruth(&text, gt_path)?;
+                SequenceError::check_line_count(gt_path, groundtruth.len(), frames.len())?;
+                groundtruth
+            }
+            None => vec![None; frames.len()],
+        };
         let lookalikes_path = dir.join(LOOKALIKES);
         let lookalikes = if lookalikes_path.is_file() {
             let text = fs::read_to_string(&lookalikes_path).map_err(SequenceError::io(&lookalikes_path))?;
@@ -85,6 +105,8 @@ impl Sequence {
         Ok(Self {
             dir,
             frames,
+            first: 0,
+            labelled: gt_path.is_some(),
             groundtruth,
             lookalikes,
             width,
@@ -93,6 +115,42 @@ impl Sequence {
             cache: Mutex::new(VecDeque::new()),
             cache_capacity: DEFAULT_CACHE,
         })
+    }
+
+    /// The frames `range` of this sequence alone, as if the folder held
+    /// nothing else; frame 0 of the result is frame `range.first` (1-based)
+    /// of this one. [`Sequence::first_frame`] keeps counting in the folder.
+    pub fn select(mut self, range: FrameRange) -> Result<Self, SequenceError> {
+        let len = self.frames.len();
+        let last = range.last.unwrap_or(len);
+        if range.first < 1 || range.first > last || last > len {
+            return Err(SequenceError::Frames {
+                path: self.dir,
+                range,
+                len,
+            });
+        }
+        let keep = range.first - 1..last;
+        self.frames = self.frames.drain(keep.clone()).collect();
+        self.groundtruth = self.groundtruth.drain(keep.clone()).collect();
+        if let Some(lookalikes) = &mut self.lookalikes {
+            *lookalikes = lookalikes.drain(keep.clone()).collect();
+        }
+        self.first += keep.start;
+        self.cache = Mutex::new(VecDeque::new());
+        Ok(self)
+    }
+
+    /// The 0-based index in the folder of this sequence's frame 0: 0, or
+    /// where a [`Sequence::select`]ed range starts.
+    pub fn first_frame(&self) -> usize {
+        self.first
+    }
+
+    /// Whether the folder has a ground-truth file ([`Sequence::open`]
+    /// requires one; [`Sequence::open_unlabelled`] does not).
+    pub fn is_labelled(&self) -> bool {
+        self.labelled
     }
 
     /// Sets how many decoded frames are kept (0 disables the cache).
@@ -187,9 +245,22 @@ fn is_frame_file(path: &Path) -> bool {
         .is_some_and(|e| ["jpg", "jpeg", "png"].contains(&e.to_ascii_lowercase().as_str()))
 }
 
-/// The frames of `img_dir` sorted by file name. When every name is a number
-/// (OTB's `0001.jpg`), a gap in the numbering is a missing frame.
-fn list_frames(img_dir: &Path) -> Result<Vec<PathBuf>, SequenceError> {
+/// The frames of `dir/img` sorted by file name. When every name is a number
+/// (OTB's `0001.jpg`), a gap in the numbering is a missing frame. A `dir`
+/// that is itself a folder of frames (the user passed `DIR/img`) is refused
+/// with its parent named.
+fn list_frames(dir: &Path) -> Result<Vec<PathBuf>, SequenceError> {
+    let img_dir = &dir.join(IMG_DIR);
+    if !img_dir.is_dir() && holds_frames(dir) {
+        let parent = dir
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        return Err(SequenceError::FramesFolder {
+            path: dir.to_path_buf(),
+            parent: parent.to_path_buf(),
+        });
+    }
     let mut frames = Vec::new();
     for entry in fs::read_dir(img_dir).map_err(SequenceError::io(img_dir))? {
         let path = entry.map_err(SequenceError::io(img_dir))?.path();
@@ -225,6 +296,11 @@ fn list_frames(img_dir: &Path) -> Result<Vec<PathBuf>, SequenceError> {
         }
     }
     Ok(frames)
+}
+
+/// Whether `dir` directly holds frame files.
+fn holds_frames(dir: &Path) -> bool {
+    fs::read_dir(dir).is_ok_and(|entries| entries.flatten().any(|e| is_frame_file(&e.path())))
 }
 
 fn frame_header(path: &Path) -> Result<(u32, u32), SequenceError> {

@@ -62,6 +62,18 @@ impl Strategy {
         Strategy::TrackSelect,
     ];
 
+    /// The strategies `toot-compare` runs by default: all but
+    /// `track+reacquire`, which never restarts the tracker on the built-in
+    /// scenarios (their tracks end with the user stopping a drift, not with
+    /// a tracker failure), so its figures are `track`'s at one more
+    /// benchmark's cost (docs/decisions/reacquire-select.md).
+    pub const DEFAULT: [Strategy; 4] = [
+        Strategy::Bbox,
+        Strategy::Click,
+        Strategy::Track,
+        Strategy::TrackSelect,
+    ];
+
     /// The command-line name.
     pub fn name(self) -> &'static str {
         match self {

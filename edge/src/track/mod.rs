@@ -4,9 +4,11 @@
 //! - [`pyramid`]: grey conversion and the Gaussian pyramid, built once per frame;
 //! - [`lucas_kanade`]: sparse pyramidal optical flow;
 //! - [`median_flow`]: the Median Flow tracker;
+//! - [`mod@follow`]: a target followed from one box, no user (unlabelled footage);
 //! - [`scripted_user`]: a sequence replayed through any tracker with the paper's clicker
 //!   (or with restarts at fixed intervals, to compare trackers on the same frames).
 
+pub mod follow;
 pub mod lucas_kanade;
 pub mod median_flow;
 pub mod pyramid;
@@ -14,6 +16,7 @@ pub mod scripted_user;
 #[cfg(test)]
 mod test_frames;
 
+pub use follow::follow;
 pub use median_flow::{MedianFlow, MedianFlowParams};
 pub use scripted_user::{replay, replay_with, FrameRecord, Replay, ReplayError, Restart};
 

@@ -1,6 +1,6 @@
 //! The one error type of the library's own files (weights, checkpoints,
-//! datasets), and the temporary name they are written under before the
-//! rename that makes a write atomic.
+//! datasets), the temporary name they are written under before the rename
+//! that makes a write atomic, and the mode they end up with.
 
 use std::path::{Path, PathBuf};
 
@@ -68,4 +68,19 @@ pub fn temp_path(path: &Path) -> PathBuf {
     let mut name = path.file_name().unwrap_or_default().to_os_string();
     name.push(format!(".tmp{}", std::process::id()));
     path.with_file_name(name)
+}
+
+/// Gives `path` the mode of an ordinary file (0644: readable by everyone).
+/// safetensors writes through a private temporary file (mode 0600), which
+/// would leave shipped or shared weights unreadable to other users.
+pub fn readable_by_all(path: &Path) -> Result<(), FileError> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o644))
+            .map_err(FileError::io(path))?;
+    }
+    #[cfg(not(unix))]
+    let _ = path;
+    Ok(())
 }

@@ -11,7 +11,7 @@
 use super::adam::AdamParams;
 use super::online::Trainer;
 use crate::detect::{Detector, SsdConfig};
-use crate::file_error::{temp_path, FileError};
+use crate::file_error::{readable_by_all, temp_path, FileError};
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -91,6 +91,7 @@ fn write_tensors(
 ) -> Result<(PathBuf, String), CheckpointError> {
     let tmp = temp_path(path);
     candle_core::safetensors::save(tensors, &tmp).map_err(FileError::tensor(path))?;
+    readable_by_all(&tmp)?;
     let hash = fnv1a(&fs::read(&tmp).map_err(FileError::io(&tmp))?);
     Ok((tmp, hash))
 }
@@ -491,6 +492,12 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names.len(), 3, "no temporary file left: {names:?}");
+        #[cfg(unix)]
+        for name in &names {
+            use std::os::unix::fs::PermissionsExt;
+            let mode = fs::metadata(dir.path().join(name)).unwrap().permissions().mode();
+            assert_eq!(mode & 0o777, 0o644, "{name:?} readable by others");
+        }
     }
 
     #[test]

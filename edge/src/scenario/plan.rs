@@ -59,27 +59,43 @@ const STRIDE: f64 = 1.3;
 /// Length of one straight leg of a walk.
 const WALK_LEG: Range<f64> = 8.0..25.0;
 
-// The drone's camera: it follows the target with a lag, and gusts, fast
-// turns and the operator looking away disturb it.
+/// How the drone's camera moves: it follows the target with a lag, and
+/// gusts, fast turns and the operator looking away disturb it.
+struct CameraMotion {
+    /// Share of the hard events that are gusts (the rest are fast turns).
+    gust_share: f64,
+    /// Frames a gust lasts.
+    gust_frames: usize,
+    /// Frames a fast turn lasts.
+    turn_frames: usize,
+    /// Frames a look-away lasts (at most a quarter of its stretch).
+    look_away_frames: Range<usize>,
+    /// Frames the camera takes to swing back after a look-away, during
+    /// which the target's size extremes are not placed.
+    lag_frames: usize,
+    /// Share of the distance to where it should look that the camera
+    /// closes each frame.
+    pursuit_gain: f64,
+    /// Share of a gust's push left after each frame.
+    gust_decay: f64,
+    /// Share of the yaw rate kept each frame.
+    yaw_damping: f64,
+    /// The yaw rate's limit, radians a frame.
+    max_yaw_rate: f64,
+}
 
-/// Share of the hard events that are gusts (the rest are fast turns).
-const GUST_SHARE: f64 = 0.7;
-/// Frames a gust and a fast turn last.
-const GUST_FRAMES: usize = 6;
-const TURN_FRAMES: usize = 18;
-/// Frames a look-away lasts (at most a quarter of its stretch).
-const LOOK_AWAY_FRAMES: Range<usize> = 50..90;
-/// Frames the camera takes to swing back after a look-away, during which
-/// the target's size extremes are not placed.
-const CAMERA_LAG_FRAMES: usize = 20;
-/// Share of the distance to where it should look that the camera closes
-/// each frame.
-const PURSUIT_GAIN: f64 = 0.14;
-/// Share of a gust's push left after each frame.
-const GUST_DECAY: f64 = 0.55;
-/// Share of the yaw rate kept each frame, and its limit (radians a frame).
-const YAW_DAMPING: f64 = 0.93;
-const MAX_YAW_RATE: f64 = 0.07;
+/// The drone's camera in every scenario.
+const CAMERA: CameraMotion = CameraMotion {
+    gust_share: 0.7,
+    gust_frames: 6,
+    turn_frames: 18,
+    look_away_frames: 50..90,
+    lag_frames: 20,
+    pursuit_gain: 0.14,
+    gust_decay: 0.55,
+    yaw_damping: 0.93,
+    max_yaw_rate: 0.07,
+};
 
 /// Where an actor is in one frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -713,7 +729,7 @@ fn plan_camera(
     let mut events = Vec::new();
     let gusts = (frames as f64 / recipe.gust_every).round() as usize;
     for _ in 0..gusts {
-        let kind = if r.random_bool(GUST_SHARE) {
+        let kind = if r.random_bool(CAMERA.gust_share) {
             EventKind::Gust
         } else {
             EventKind::Turn
@@ -722,9 +738,9 @@ fn plan_camera(
             kind,
             frame: r.random_range(0..frames),
             frames: if kind == EventKind::Gust {
-                GUST_FRAMES
+                CAMERA.gust_frames
             } else {
-                TURN_FRAMES
+                CAMERA.turn_frames
             },
         });
     }
@@ -733,7 +749,7 @@ fn plan_camera(
     if span >= 60 {
         for k in 0..recipe.look_aways {
             // At most a quarter of its stretch, so that short phases keep the target.
-            let length = r.random_range(LOOK_AWAY_FRAMES).min(span / 4);
+            let length = r.random_range(CAMERA.look_away_frames).min(span / 4);
             let frame = k * span + r.random_range(10..span - length);
             events.push(Event {
                 kind: EventKind::LookAway,
@@ -747,7 +763,7 @@ fn plan_camera(
     // (nor while the camera is still swinging back).
     let watched = |t: usize| {
         !events.iter().any(|e| {
-            e.kind == EventKind::LookAway && t + 5 >= e.frame && t < e.frame + e.frames + CAMERA_LAG_FRAMES
+            e.kind == EventKind::LookAway && t + 5 >= e.frame && t < e.frame + e.frames + CAMERA.lag_frames
         })
     };
     let altitude = altitude_schedule(frames, h_lo, h_hi, watched, r);
@@ -794,13 +810,13 @@ fn plan_camera(
         }
         // Lagging pursuit, plus the gust's decaying push and a little hovering wobble.
         look = [
-            look[0] + PURSUIT_GAIN * (want[0] - look[0]) + shake[0],
-            look[1] + PURSUIT_GAIN * (want[1] - look[1]) + shake[1],
+            look[0] + CAMERA.pursuit_gain * (want[0] - look[0]) + shake[0],
+            look[1] + CAMERA.pursuit_gain * (want[1] - look[1]) + shake[1],
         ];
-        shake = [shake[0] * GUST_DECAY, shake[1] * GUST_DECAY];
+        shake = [shake[0] * CAMERA.gust_decay, shake[1] * CAMERA.gust_decay];
         let wobble = |k: u32| (value(jitter ^ k, t as f32 / 9.0, 0.0) as f64 - 0.5) * 3.0 * metres_per_px;
-        yaw_rate =
-            (yaw_rate * YAW_DAMPING + r.random_range(-0.0015..0.0015)).clamp(-MAX_YAW_RATE, MAX_YAW_RATE);
+        yaw_rate = (yaw_rate * CAMERA.yaw_damping + r.random_range(-0.0015..0.0015))
+            .clamp(-CAMERA.max_yaw_rate, CAMERA.max_yaw_rate);
         yaw += yaw_rate + 0.004 * (t as f64 / 150.0).sin();
         let tilt = recipe.max_tilt
             * (0.5 + 0.5 * (t as f64 / 97.0 + 1.3).sin())

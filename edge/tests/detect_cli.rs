@@ -33,16 +33,21 @@ fn detect_writes_a_readable_csv_for_every_frame() {
     .unwrap();
     checkpoint::save(&trainer, &weights, "untrained, for the test", false).unwrap();
 
+    let detect = |args: &[&str], weights: &std::path::Path, csv: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
+            .arg("detect")
+            .args(args)
+            .arg("--seq")
+            .arg(&seq)
+            .arg("--weights")
+            .arg(weights)
+            .arg("--out")
+            .arg(csv)
+            .output()
+            .unwrap()
+    };
     let csv = dir.path().join("det.csv");
-    let out = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
-        .args(["detect", "--seq"])
-        .arg(&seq)
-        .arg("--weights")
-        .arg(&weights)
-        .arg("--out")
-        .arg(&csv)
-        .output()
-        .unwrap();
+    let out = detect(&[], &weights, &csv);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let detections = read_detections(&csv, frames).unwrap();
     // An untrained head scores every prior near 0.5: each frame gets boxes.
@@ -59,15 +64,7 @@ fn detect_writes_a_readable_csv_for_every_frame() {
         }
     }
 
-    let missing = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
-        .args(["detect", "--seq"])
-        .arg(&seq)
-        .arg("--weights")
-        .arg(dir.path().join("none.safetensors"))
-        .arg("--out")
-        .arg(&csv)
-        .output()
-        .unwrap();
+    let missing = detect(&[], &dir.path().join("none.safetensors"), &csv);
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("none"));
 
@@ -75,15 +72,7 @@ fn detect_writes_a_readable_csv_for_every_frame() {
     // confident boxes, numbered in the folder.
     std::fs::remove_file(seq.join("groundtruth.txt")).unwrap();
     let part = dir.path().join("part.csv");
-    let out = Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
-        .args(["detect", "--frames", "2..2", "--min-score", "0.3", "--seq"])
-        .arg(&seq)
-        .arg("--weights")
-        .arg(&weights)
-        .arg("--out")
-        .arg(&part)
-        .output()
-        .unwrap();
+    let out = detect(&["--frames", "2..2", "--min-score", "0.3"], &weights, &part);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let part = read_detections(&part, frames).unwrap();
     assert!(!part.is_empty() && part.len() < detections.len());

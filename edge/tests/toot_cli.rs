@@ -247,24 +247,18 @@ fn toot_compare_sets_p_f_to_the_lowest_p_max_and_writes_the_table() {
 fn a_quick_toot_runs_once_unless_told_and_reads_part_of_a_folder() {
     let (dir, seq, weights) = setup();
     let out = dir.path().join("out");
-    let json = json_of(
-        edge(
-            &[
-                "toot",
-                "--strategy",
-                "bbox",
-                "--split",
-                "0.5",
-                "--frames",
-                "3..10",
-                "--quick",
-                "--json",
-            ],
-            &seq,
-            &out,
-        ),
-        &weights,
-    );
+    let args = [
+        "toot",
+        "--strategy",
+        "bbox",
+        "--split",
+        "0.5",
+        "--frames",
+        "3..10",
+        "--quick",
+        "--json",
+    ];
+    let json = json_of(edge(&args, &seq, &out), &weights);
     assert_eq!(json["runs"], 1, "{json}");
     // Frames 3..10 split in half: frames 3-6 train, 7-10 test.
     let rounds = std::fs::read_to_string(out.join("rounds.csv")).unwrap();

@@ -211,7 +211,7 @@ fn measure(args: Args) -> anyhow::Result<()> {
         "infer_gflops": 2.0 * gmacs / infer_ms * 1e3,
         "params": params,
         "threads": candle_core::utils::get_num_threads(),
-        "ops": if args.reference_ops { "candle" } else { "kernels" },
+        "ops": if kernels::serve(&device) { "kernels" } else { "candle" },
     });
     if args.json {
         super::print_json(&summary)

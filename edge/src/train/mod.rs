@@ -5,6 +5,8 @@ pub mod adam;
 pub mod augment;
 pub mod average;
 pub mod checkpoint;
+#[cfg(test)]
+mod cuda_agreement;
 pub mod online;
 pub mod pretrain;
 pub mod replay;

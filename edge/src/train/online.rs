@@ -41,7 +41,7 @@ pub fn dynamic_shrink(frame_width: u32, bbox: &BBox) -> f64 {
 /// its duplicate is made.
 /// Cropped duplicates are cut from the full resolution before they are
 /// scaled, so they keep its detail. With `past` (replay, see
-/// [`super::replay`]) the duplicates are augmented from those two earlier
+/// [`super::reservoir`]) the duplicates are augmented from those two earlier
 /// events instead.
 pub fn online_batch(
     frame: &RgbImage,
@@ -149,7 +149,7 @@ impl Trainer {
     }
 
     /// The trainer with rounds that replay past events (see
-    /// [`super::replay`]) from a reservoir of `capacity` full-resolution
+    /// [`super::reservoir`]) from a reservoir of `capacity` full-resolution
     /// frames into the views `mode` says; capacity 0 is the paper's batch.
     pub fn with_replay(mut self, capacity: usize, mode: ReplayMode) -> Self {
         self.replay = Reservoir::new(capacity);

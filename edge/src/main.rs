@@ -30,7 +30,7 @@ enum Command {
     Toot(cmd::toot::Args),
     /// Every strategy on each scenario: the paper's Table I (`--json`).
     TootCompare(cmd::toot_compare::Args),
-    /// Replay a sequence folder through the tracker with the scripted user.
+    /// Track a target through a sequence folder: the scripted user, or one box followed (`--init-box`).
     Track(cmd::track::Args),
     /// Render a built-in scenario (or all four) into sequence folders.
     Scenario(cmd::scenario::Args),

@@ -63,7 +63,8 @@ fn a_round_and_an_inference_on_cuda_match_the_cpu() -> Result<()> {
         };
         let mut cpu = new(&Device::Cpu)?;
         let mut gpu = new(&cuda)?;
-        gpu.set_weights(&cpu.weights()?)?;
+        gpu.set_weights(&cpu.weights()?)
+            .map_err(candle_core::Error::wrap)?;
 
         let (loc, conf) = infer(&cpu.weights()?, &image, &Device::Cpu)?;
         let (gpu_loc, gpu_conf) = infer(&gpu.weights()?, &image, &cuda)?;

@@ -10,6 +10,7 @@
 //! - [`detect`]: the SSD detector; [`train`]: its training and checkpoints;
 //! - [`segment`]: the click segmenter;
 //! - [`engine`]: the ToOT state machine (click -> box -> tracker -> rounds);
+//! - [`source`]: frame sources (an RTSP/H.264 camera);
 //! - [`toot`]: the ToOT benchmark (strategies, scripted user, runs, figures);
 //! - [`file_error`]: the error type of weights, checkpoints and datasets;
 //! - [`kernels`]: fast CPU ops (convolution, pooling, Adam) for candle;
@@ -25,6 +26,7 @@ pub mod resize;
 pub mod scenario;
 pub mod segment;
 pub mod sequence;
+pub mod source;
 pub mod toot;
 pub mod track;
 pub mod train;

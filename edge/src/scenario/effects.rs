@@ -87,7 +87,7 @@ pub fn develop(canvas: &Canvas, cam: &Camera, e: &Exposure) -> RgbImage {
     let sigma = e.noise / 255.0 * 2.45;
     let mut out = RgbImage::new(w, h);
     let at = |a: u32, b: u32| shadow[(b * gw + a) as usize];
-    for (y, row) in out.as_mut().chunks_exact_mut(3 * w as usize).enumerate() {
+    for (y, row) in out.chunks_exact_mut(3 * w as usize).enumerate() {
         let y = y as u32;
         let gy = y as f32 / CELL as f32;
         let iy = gy as u32;

@@ -3,7 +3,7 @@
 sequence folder's frames (the tests' camera) or a V4L2 device (a drone's
 camera for `clickbait-edge serve --source rtsp://...`).
 
-    rtsp_server.py --seq DIR [--fps 30] [--loop] [--codec h264|jpeg] [--auth USER:PASSWORD]
+    rtsp_server.py --seq DIR [--fps 30] [--loop] [--codec h264|jpeg] [--bitrate KBPS] [--auth USER:PASSWORD]
     rtsp_server.py --device /dev/video0 [--fps 30] [--size 1280x720] [--listen ADDR] [--port N]
 
 Serves rtsp://ADDR:PORT/stream (127.0.0.1 and a free port unless told) and
@@ -35,8 +35,10 @@ def launch_line(args):
         frames = os.path.join(args.seq, "img", "%06d.jpg")
         source = (
             f'multifilesrc location="{frames}" start-index=1 loop={str(args.loop).lower()} '
-            f'caps="image/jpeg,framerate={args.fps}/1" ! jpegdec ! videoconvert'
+            f'caps="image/jpeg,framerate={args.fps}/1" ! jpegdec ! videoconvert ! video/x-raw,format=RGB'
         )
+        # Through RGB: jpegdec's YUV is full range but not converted as such
+        # on its way to the encoder's limited range (pictures 7-11 levels too dark).
     else:
         width, _, height = args.size.partition("x")
         source = (
@@ -48,11 +50,11 @@ def launch_line(args):
         # B-frames (zerolatency), a key frame every second.
         encode = (
             "videoconvert ! video/x-raw,format=I420,colorimetry=bt601 ! "
-            "x264enc tune=zerolatency speed-preset=ultrafast bitrate=4000 "
+            f"x264enc tune=zerolatency speed-preset=ultrafast bitrate={args.bitrate} "
             f"key-int-max={args.fps} ! rtph264pay name=pay0 pt=96 config-interval=-1"
         )
     else:
-        encode = "jpegenc ! rtpjpegpay name=pay0 pt=26"
+        encode = "videoconvert ! video/x-raw,format=I420 ! jpegenc ! rtpjpegpay name=pay0 pt=26"
     return f"( {source} ! {encode} )"
 
 
@@ -65,6 +67,7 @@ def main():
     parser.add_argument("--size", default="1280x720", help="WxH a device's frames are scaled to")
     parser.add_argument("--loop", action="store_true", help="replay the folder forever")
     parser.add_argument("--codec", choices=["h264", "jpeg"], default="h264")
+    parser.add_argument("--bitrate", type=int, default=4000, help="H.264 kbit/s")
     parser.add_argument("--auth", help="USER:PASSWORD that clients must send (basic auth)")
     parser.add_argument("--listen", default="127.0.0.1", help="address to listen on")
     parser.add_argument("--port", type=int, default=0, help="port (0: a free one)")

@@ -124,12 +124,18 @@ fn a_rendered_scenario_arrives_whole_and_close_to_its_frames() {
         Some((720, 720)),
         "from the stream's parameters"
     );
-    let mut received = vec![];
-    while let Some(image) = camera.next_image().unwrap() {
-        received.push(image);
-        assert!(received.len() <= frames, "more frames than the folder has");
-    }
-    let stats = camera.stats();
+    // Read on a capture thread of its own, as the edge does.
+    let capture = std::thread::spawn(move || {
+        let mut received = vec![];
+        while let Some(image) = camera.next_image().unwrap() {
+            received.push(image);
+            assert!(received.len() <= frames, "more frames than the folder has");
+        }
+        // Stream end is an end, not an error, and stays one.
+        assert!(camera.next_image().unwrap().is_none());
+        (received, camera.stats())
+    });
+    let (received, stats) = capture.join().unwrap();
     assert_eq!(received.len(), frames, "{stats:?}");
     assert_eq!((stats.received, stats.decoded), (frames as u64, frames as u64));
     assert_eq!((stats.skipped, stats.dropped), (0, 0));
@@ -138,10 +144,9 @@ fn a_rendered_scenario_arrives_whole_and_close_to_its_frames() {
         let original = image::open(&path).unwrap().to_rgb8();
         assert_eq!(image.dimensions(), original.dimensions());
         let db = psnr(image, &original);
-        assert!(db > 25.0, "frame {i}: PSNR {db:.1} dB against {}", path.display());
+        // 32-37 dB on 2026-12-24; 28 dB when the server's colour range was wrong.
+        assert!(db > 30.0, "frame {i}: PSNR {db:.1} dB against {}", path.display());
     }
-    // Stream end is an end, not an error, and stays one.
-    assert!(camera.next_image().unwrap().is_none());
 }
 
 #[test]
@@ -221,29 +226,14 @@ fn credentials_in_the_url_open_a_protected_camera() {
             .replacen("rtsp://", &format!("rtsp://{credentials}"), 1);
         RtspSource::open_with(&url, short(10.0))
     };
-    let err = with("").err().unwrap();
-    assert!(
-        matches!(
-            err,
-            RtspError::Unauthorized {
-                sent_credentials: false,
-                ..
-            }
-        ),
-        "{err}"
-    );
-    let err = with("pilot:wrong@").err().unwrap();
-    assert!(
-        matches!(
-            err,
-            RtspError::Unauthorized {
-                sent_credentials: true,
-                ..
-            }
-        ),
-        "{err}"
-    );
-    assert!(!err.to_string().contains("wrong"), "the password leaks: {err}");
+    for (credentials, sent) in [("", false), ("pilot:wrong@", true)] {
+        let err = with(credentials).err().unwrap();
+        assert!(
+            matches!(err, RtspError::Unauthorized { sent_credentials, .. } if sent_credentials == sent),
+            "{credentials:?}: {err}"
+        );
+        assert!(!err.to_string().contains("wrong"), "the password leaks: {err}");
+    }
     let mut camera = with("pilot:s3cret@").unwrap();
     let image = camera.next_image().unwrap().unwrap();
     assert_eq!(image.dimensions(), (128, 96));

@@ -9,7 +9,11 @@
 //! - [`track`]: the `Tracker` interface and Median Flow;
 //! - [`detect`]: the SSD detector; [`train`]: its training and checkpoints;
 //! - [`segment`]: the click segmenter;
-//! - [`engine`]: the ToOT state machine (click -> box -> tracker -> rounds);
+//! - [`engine`]: the ToOT state machine (click -> box -> tracker -> rounds),
+//!   on a live stream too (frame ring, training on a worker thread);
+//! - [`source`]: live frame sources (scenario, folder) with frame ids;
+//! - [`serve`]: the live edge server (pipeline threads, gRPC API);
+//! - [`models`]: where the weights come from (a folder, or built in);
 //! - [`toot`]: the ToOT benchmark (strategies, scripted user, runs, figures);
 //! - [`file_error`]: the error type of weights, checkpoints and datasets;
 //! - [`kernels`]: fast CPU ops (convolution, pooling, Adam) for candle;
@@ -21,10 +25,13 @@ pub mod file_error;
 pub mod geometry;
 pub mod kernels;
 pub mod metrics;
+pub mod models;
 pub mod resize;
 pub mod scenario;
 pub mod segment;
 pub mod sequence;
+pub mod serve;
+pub mod source;
 pub mod toot;
 pub mod track;
 pub mod train;

@@ -20,6 +20,8 @@ enum Command {
     Ap(cmd::ap::Args),
     /// Median times of an online round, inference and tracking (`--json`).
     Bench(cmd::bench::Args),
+    /// The live edge measured through its gRPC API: fps, rounds/s, click latency, memory (`--json`).
+    BenchServe(cmd::bench_serve::Args),
     /// Run the detector on every frame of a sequence folder into a detections CSV.
     Detect(cmd::detect::Args),
     /// Inspect a sequence folder: frames, size, target frames.
@@ -34,6 +36,8 @@ enum Command {
     Track(cmd::track::Args),
     /// Render a built-in scenario (or all four) into sequence folders.
     Scenario(cmd::scenario::Args),
+    /// The live edge server: gRPC API over the detector trained in flight.
+    Serve(cmd::serve::Args),
     /// The click segmenter on a sequence folder (scored) or on one image.
     Segment(cmd::segment::Args),
 }
@@ -43,6 +47,7 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Ap(args) => cmd::ap::run(args),
         Command::Bench(args) => cmd::bench::run(args),
+        Command::BenchServe(args) => cmd::bench_serve::run(args),
         Command::Detect(args) => cmd::detect::run(args),
         Command::Inspect(args) => cmd::inspect::run(args),
         Command::Pretrain(args) => cmd::pretrain::run(args),
@@ -50,6 +55,7 @@ fn main() -> anyhow::Result<()> {
         Command::TootCompare(args) => cmd::toot_compare::run(args),
         Command::Track(args) => cmd::track::run(args),
         Command::Scenario(args) => cmd::scenario::run(args),
+        Command::Serve(args) => cmd::serve::run(args),
         Command::Segment(args) => cmd::segment::run(args),
     }
 }

@@ -3,6 +3,7 @@
 pub mod ap;
 pub mod bench;
 mod bench_ops;
+pub mod bench_serve;
 pub mod detect;
 pub mod inspect;
 mod parse;
@@ -11,6 +12,7 @@ pub mod pretrain_segmenter;
 pub mod progress;
 pub mod scenario;
 pub mod segment;
+pub mod serve;
 pub mod toot;
 pub mod toot_compare;
 pub mod track;

@@ -20,12 +20,30 @@ pub struct Targets {
     pub labels: Vec<u32>,
     /// Encoded offsets of the matched box ([`encode`]); zero for background.
     pub offsets: Vec<[f32; 4]>,
+    /// Background priors the confidence loss always counts, beyond the
+    /// mined hard negatives: where the user said a detection is wrong
+    /// ([`Targets::force_background`]).
+    pub forced: Vec<usize>,
 }
 
 impl Targets {
     /// Number of priors matched to an object.
     pub fn positives(&self) -> usize {
         self.labels.iter().filter(|&&l| l > 0).count()
+    }
+
+    /// Makes every background prior that overlaps `region` (input-relative)
+    /// by at least `threshold` a forced negative: the boxes the detector
+    /// would find there are trained towards background.
+    pub fn force_background(&mut self, priors: &[Prior], region: &BBox, threshold: f64) {
+        let labels = &self.labels;
+        self.forced.extend(
+            priors
+                .iter()
+                .enumerate()
+                .filter(|&(i, p)| labels[i] == 0 && prior_box(p).iou(region) >= threshold)
+                .map(|(i, _)| i),
+        );
     }
 }
 
@@ -73,7 +91,11 @@ pub fn match_priors(priors: &[Prior], truths: &[BBox], threshold: f64) -> Target
             }
         })
         .unzip();
-    Targets { labels, offsets }
+    Targets {
+        labels,
+        offsets,
+        forced: Vec::new(),
+    }
 }
 
 /// The share of `truths` that some prior overlaps by at least [`MATCH_IOU`].

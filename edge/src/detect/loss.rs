@@ -35,7 +35,7 @@ pub fn multibox_loss(loc: &Tensor, conf: &Tensor, targets: &[Targets]) -> Result
     let ce = (conf.log_sum_exp(D::Minus1)? - conf.gather(&labels, D::Minus1)?.squeeze(D::Minus1)?)?;
     // Mining needs a sort per image: on the host, from a detached copy.
     let ce_host: Vec<f32> = ce.detach().flatten_all()?.to_vec1()?;
-    let selected: Vec<f32> = mine(&labels_host, &ce_host, p)
+    let selected: Vec<f32> = mine(&labels_host, targets, &ce_host, p)
         .into_iter()
         .map(|s| f32::from(u8::from(s)))
         .collect();
@@ -102,7 +102,7 @@ pub fn multibox_gradients(
         grad.iter_mut().for_each(|g| *g /= sum);
         grad[label as usize] -= 1.0;
     }
-    let selected = mine(&labels, &ce, p);
+    let selected = mine(&labels, targets, &ce, p);
     let positives = labels.iter().filter(|&&l| l > 0).count();
     let norm = 1.0 / positives.max(1) as f32;
     let mut total = 0f64;
@@ -155,11 +155,14 @@ fn flat_labels(targets: &[Targets], n: usize, p: usize) -> Result<Vec<u32>> {
 /// Which priors the confidence loss counts, for images of `p` priors: the
 /// positives (`labels` > 0) and, per image, the [`NEGATIVES_PER_POSITIVE`]
 /// negatives per positive with the highest cross-entropy `ce` (ties to the
-/// earlier prior).
-fn mine(labels: &[u32], ce: &[f32], p: usize) -> Vec<bool> {
+/// earlier prior), and each image's forced negatives ([`Targets::forced`]).
+fn mine(labels: &[u32], targets: &[Targets], ce: &[f32], p: usize) -> Vec<bool> {
     let mut selected: Vec<bool> = labels.iter().map(|&l| l > 0).collect();
-    for (mask, ce_image) in selected.chunks_mut(p).zip(ce.chunks(p)) {
+    for ((mask, ce_image), t) in selected.chunks_mut(p).zip(ce.chunks(p)).zip(targets) {
         let pos = mask.iter().filter(|&&m| m).count();
+        for &i in t.forced.iter().filter(|&&i| i < p) {
+            mask[i] = true;
+        }
         let mut negatives: Vec<usize> = (0..p).filter(|&i| !mask[i]).collect();
         negatives.sort_by(|&a, &b| ce_image[b].total_cmp(&ce_image[a]));
         for &i in negatives.iter().take(NEGATIVES_PER_POSITIVE * pos) {
@@ -200,6 +203,7 @@ mod tests {
         let targets = Targets {
             labels: vec![1, 0, 0, 0, 0],
             offsets: vec![[0.5, 0.0, 0.0, 2.0], [0.0; 4], [0.0; 4], [0.0; 4], [0.0; 4]],
+            forced: Vec::new(),
         };
         let loc = Tensor::zeros((1, 5, 4), DType::F32, &dev)?;
         // Logits (background, object): negatives' object logits 0, 1, 2, 3.
@@ -238,6 +242,7 @@ mod tests {
                 let mut t = Targets {
                     labels: vec![0; p],
                     offsets: vec![[0.0; 4]; p],
+                    forced: Vec::new(),
                 };
                 for (k, &i) in positives.iter().enumerate() {
                     t.labels[i] = 1;
@@ -277,6 +282,7 @@ mod tests {
         let targets = vec![Targets {
             labels: vec![0, 1],
             offsets: vec![[0.0; 4]; 2],
+            forced: Vec::new(),
         }];
         assert!(multibox_gradients(&[0.0; 8], &[0.0; 4], 2, &targets).is_ok());
         assert!(multibox_gradients(&[0.0; 4], &[0.0; 4], 2, &targets).is_err());

@@ -24,15 +24,24 @@
 //! The tracker still sees every frame, so it keeps the target across the
 //! dropped rounds; a tracked frame whose round would be dropped is not even
 //! segmented. A user's annotation that arrives while a round runs still
-//! starts the tracker; only its own round is dropped.
+//! starts the tracker, and its round waits in the runner's one slot for the
+//! user's rounds when the runner has one ([`RoundRunner::hold_round`]: a
+//! newer annotation replaces it), else it is dropped too.
+//!
+//! For a live stream, [`live::LiveEngine`] keeps a [`ring::FrameRing`] of
+//! recent frames so that a click lands on the frame it was made on, and
+//! [`background::Background`] trains on its own thread.
 //!
 //! Three [`Extensions`] beyond the paper can be switched on: re-acquiring a
 //! lost target from the detector under training, skipping the rounds of
 //! tracked frames the detector already gets right, and starting the tracker
 //! from a click's tight box rather than from the enlarged box that trains.
 
+pub mod background;
 mod extensions;
+pub mod live;
 mod parts;
+pub mod ring;
 
 pub use extensions::{Extensions, Reacquire, SkipKnown};
 pub use parts::{ClickBoxes, ClickSegmenter, RoundRunner};
@@ -76,6 +85,9 @@ pub enum RoundOutcome {
     NoEvent,
     /// A round started on the frame with this target box.
     Started(BBox),
+    /// A user's round waits for the running one to end (see the module
+    /// docs), with this target box.
+    Held(BBox),
     /// A round was due but the runner was busy (see the module docs).
     Dropped,
     /// A round was due but the detector already finds the target
@@ -115,6 +127,9 @@ pub struct Counters {
     pub rounds: u64,
     /// Training events dropped because a round was running.
     pub dropped: u64,
+    /// User annotations whose round waits for the running one
+    /// ([`RoundOutcome::Held`]).
+    pub held: u64,
     /// Training events skipped because the detector already found the
     /// target ([`SkipKnown`]).
     pub skipped: u64,
@@ -195,6 +210,11 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
         &self.runner
     }
 
+    /// The segmenter.
+    pub fn segmenter(&self) -> &S {
+        &self.segmenter
+    }
+
     /// Gives the round runner back (the trainer, when the engine is done).
     pub fn into_runner(self) -> R {
         self.runner
@@ -228,7 +248,20 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
             Some(Ok(_)) => State::Tracking,
             _ => State::Waiting,
         };
-        let round = if self.runner.is_idle() {
+        let idle = self.runner.is_idle();
+        let round = if self
+            .runner
+            .hold_round(frame, target)
+            .map_err(EngineError::Round)?
+        {
+            if idle {
+                self.counters.rounds += 1;
+                RoundOutcome::Started(target)
+            } else {
+                self.counters.held += 1;
+                RoundOutcome::Held(target)
+            }
+        } else if idle {
             self.start_round(frame, target)?
         } else {
             self.drop_event()

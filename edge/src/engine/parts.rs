@@ -52,6 +52,15 @@ pub trait RoundRunner {
     /// background one hands the round over and returns at once.
     fn start_round(&mut self, frame: &Arc<RgbImage>, target: BBox) -> candle_core::Result<()>;
 
+    /// Keeps a user's round on `frame` for when the running one ends, in a
+    /// slot of one (a newer one replaces it). Returns false when the runner
+    /// keeps no rounds (the engine then drops the event); a synchronous
+    /// runner, never busy, never needs to.
+    fn hold_round(&mut self, frame: &Arc<RgbImage>, target: BBox) -> candle_core::Result<bool> {
+        let _ = (frame, target);
+        Ok(false)
+    }
+
     /// The current model's detections on `frame`, best first (for the
     /// engine's [extensions](super::Extensions)).
     fn detect(&self, frame: &RgbImage) -> candle_core::Result<Vec<ScoredBox>>;

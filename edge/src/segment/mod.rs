@@ -129,7 +129,20 @@ impl Segmenter {
     /// Loads the weights file at `path` for inference on `device`, refusing a
     /// corrupt file or one that does not fit this build's network.
     pub fn load(path: &Path, device: &Device) -> Result<Self, WeightsError> {
-        let (tensors, info) = weights::load(path, device)?;
+        Self::with_weights(weights::load(path, device)?, path, device)
+    }
+
+    /// [`Segmenter::load`] on the bytes of a weights file held in memory
+    /// (the shipped weights built into the binary); `path` names it in errors.
+    pub fn load_from_memory(bytes: &[u8], path: &Path, device: &Device) -> Result<Self, WeightsError> {
+        Self::with_weights(weights::load_from_memory(bytes, path, device)?, path, device)
+    }
+
+    fn with_weights(
+        (tensors, info): (HashMap<String, Tensor>, WeightsInfo),
+        path: &Path,
+        device: &Device,
+    ) -> Result<Self, WeightsError> {
         let varmap = VarMap::new();
         let net = SegNet::new(VarBuilder::from_varmap(&varmap, DType::F32, device))
             .map_err(WeightsError::tensor(path))?;

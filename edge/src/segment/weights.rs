@@ -78,7 +78,17 @@ pub fn save(tensors: &HashMap<String, Tensor>, info: &WeightsInfo, path: &Path) 
 /// CRC. The caller checks the tensor names and shapes against the network.
 pub fn load(path: &Path, device: &Device) -> Result<(HashMap<String, Tensor>, WeightsInfo), WeightsError> {
     let bytes = fs::read(path).map_err(FileError::io(path))?;
-    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| {
+    load_from_memory(&bytes, path, device)
+}
+
+/// [`load`] on the bytes of a weights file held in memory (the shipped
+/// weights built into the binary); `path` is the name errors give it.
+pub fn load_from_memory(
+    bytes: &[u8],
+    path: &Path,
+    device: &Device,
+) -> Result<(HashMap<String, Tensor>, WeightsInfo), WeightsError> {
+    let (_, header) = safetensors::SafeTensors::read_metadata(bytes).map_err(|e| {
         invalid(
             path,
             format!("not a safetensors file (truncated or corrupt?): {e}"),
@@ -112,7 +122,7 @@ pub fn load(path: &Path, device: &Device) -> Result<(HashMap<String, Tensor>, We
         steps,
         source: get("source")?.clone(),
     };
-    let tensors = candle_core::safetensors::load_buffer(&bytes, device)
+    let tensors = candle_core::safetensors::load_buffer(bytes, device)
         .map_err(|e| invalid(path, format!("unreadable tensors: {e}")))?;
     let crc = crc32(&tensors).map_err(FileError::tensor(path))?;
     if &crc != get("crc32")? {

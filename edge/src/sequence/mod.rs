@@ -25,7 +25,7 @@ mod writer;
 
 pub use groundtruth::{format_groundtruth_line, format_lookalikes_line, parse_groundtruth, parse_lookalikes};
 pub use reader::Sequence;
-pub use writer::SequenceWriter;
+pub use writer::{encode_jpeg, JpegError, SequenceWriter};
 
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;

@@ -60,29 +60,22 @@ impl SequenceWriter {
         self.dir.join(IMG_DIR).join(format!("{:06}.jpg", index + 1))
     }
 
-    /// Encodes and writes frame `index` (0-based) as JPEG, chroma subsampled
-    /// 4:2:0 as video is (`jpeg-encoder`: about 3x faster than the `image`
-    /// crate's encoder, which was an eighth of a scenario's render time).
+    /// Encodes and writes frame `index` (0-based) as JPEG ([`encode_jpeg`]).
     pub fn write_frame(&self, index: usize, frame: &RgbImage) -> Result<(), SequenceError> {
         let path = self.frame_path(index);
         let file = fs::File::create(&path).map_err(SequenceError::io(&path))?;
         let mut out = BufWriter::new(file);
-        let (w, h) = frame.dimensions();
-        let (Ok(w16), Ok(h16)) = (u16::try_from(w), u16::try_from(h)) else {
-            return Err(SequenceError::TooLarge {
-                path,
-                width: w,
-                height: h,
-            });
-        };
-        let mut encoder = jpeg_encoder::Encoder::new(&mut out, self.jpeg_quality);
-        encoder.set_sampling_factor(jpeg_encoder::SamplingFactor::R_4_2_0);
-        encoder
-            .encode(frame.as_raw(), w16, h16, jpeg_encoder::ColorType::Rgb)
-            .map_err(|source| SequenceError::Encode {
+        encode_jpeg(frame, self.jpeg_quality, &mut out).map_err(|e| match e {
+            JpegError::TooLarge { width, height } => SequenceError::TooLarge {
+                path: path.clone(),
+                width,
+                height,
+            },
+            JpegError::Encode(source) => SequenceError::Encode {
                 path: path.clone(),
                 source,
-            })?;
+            },
+        })?;
         out.flush().map_err(SequenceError::io(&path))
     }
 
@@ -138,4 +131,34 @@ pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), Sequence
     let tmp = path.with_extension("tmp");
     fs::write(&tmp, bytes).map_err(SequenceError::io(&tmp))?;
     fs::rename(&tmp, path).map_err(SequenceError::io(path))
+}
+
+/// Why a frame could not be encoded as JPEG.
+#[derive(Debug, thiserror::Error)]
+pub enum JpegError {
+    /// JPEG's sides are at most 65535 pixels.
+    #[error("a {width}x{height} frame is too large for JPEG")]
+    TooLarge {
+        /// Frame width.
+        width: u32,
+        /// Frame height.
+        height: u32,
+    },
+    /// The encoder failed.
+    #[error(transparent)]
+    Encode(#[from] jpeg_encoder::EncodingError),
+}
+
+/// Encodes `frame` as JPEG of `quality` (1-100) into `out`, chroma
+/// subsampled 4:2:0 as video is (`jpeg-encoder`: about 3x faster than the
+/// `image` crate's encoder, which was an eighth of a scenario's render time).
+pub fn encode_jpeg(frame: &RgbImage, quality: u8, out: impl Write) -> Result<(), JpegError> {
+    let (width, height) = frame.dimensions();
+    let (Ok(w16), Ok(h16)) = (u16::try_from(width), u16::try_from(height)) else {
+        return Err(JpegError::TooLarge { width, height });
+    };
+    let mut encoder = jpeg_encoder::Encoder::new(out, quality);
+    encoder.set_sampling_factor(jpeg_encoder::SamplingFactor::R_4_2_0);
+    encoder.encode(frame.as_raw(), w16, h16, jpeg_encoder::ColorType::Rgb)?;
+    Ok(())
 }

@@ -97,7 +97,7 @@ impl StartingWeights {
     }
 
     /// A trainer on these weights whose augmentation follows `seed`.
-    fn trainer(&self, seed: u64) -> candle_core::Result<Trainer> {
+    pub fn trainer(&self, seed: u64) -> candle_core::Result<Trainer> {
         let mut trainer = Trainer::new(self.config, &self.device, self.adam, seed)?
             .with_replay(self.replay, self.replay_mode)
             .with_round_norm(self.round_norm)

@@ -176,21 +176,26 @@ fn write(
 pub fn read_metadata(path: &Path) -> Result<Metadata, CheckpointError> {
     let side = sidecar_path(path);
     let text = fs::read_to_string(&side).map_err(FileError::io(&side))?;
+    parse_metadata(&text, &side)
+}
+
+/// Parses `text`, the sidecar `side` (named in errors).
+fn parse_metadata(text: &str, side: &Path) -> Result<Metadata, CheckpointError> {
     let not_sidecar =
-        |e: serde_json::Error| FileError::invalid(&side, format!("not a checkpoint sidecar: {e}"));
+        |e: serde_json::Error| FileError::invalid(side, format!("not a checkpoint sidecar: {e}"));
     // The format first: an older sidecar lacks fields, which is not corruption.
-    let value: serde_json::Value = serde_json::from_str(&text).map_err(not_sidecar)?;
+    let value: serde_json::Value = serde_json::from_str(text).map_err(not_sidecar)?;
     let format = value.get("format").and_then(serde_json::Value::as_u64);
     if format == Some(1) {
         return Err(FileError::invalid(
-            &side,
+            side,
             "format 1, from before sidecars recorded the default boxes (ssd-light's changed since): \
              pretrain again, or start from the shipped models/ssd-light.safetensors",
         ));
     }
     if let Some(other) = format.filter(|&f| f != u64::from(FORMAT)) {
         return Err(FileError::invalid(
-            &side,
+            side,
             format!("format {other} (this build reads {FORMAT})"),
         ));
     }
@@ -204,14 +209,38 @@ fn read_tensors(
     device: &Device,
 ) -> Result<HashMap<String, Tensor>, CheckpointError> {
     let bytes = fs::read(path).map_err(FileError::io(path))?;
-    if fnv1a(&bytes) != hash {
+    parse_tensors(&bytes, path, hash, device)
+}
+
+/// The tensors of `bytes`, the contents of `path`, whose hash must be `hash`.
+fn parse_tensors(
+    bytes: &[u8],
+    path: &Path,
+    hash: &str,
+    device: &Device,
+) -> Result<HashMap<String, Tensor>, CheckpointError> {
+    if fnv1a(bytes) != hash {
         return Err(FileError::invalid(
             path,
             "contents differ from its sidecar (corrupt, or from another checkpoint)",
         ));
     }
-    candle_core::safetensors::load_buffer(&bytes, device)
+    candle_core::safetensors::load_buffer(bytes, device)
         .map_err(|e| FileError::invalid(path, format!("not safetensors: {e}")))
+}
+
+/// The configuration `meta` names, if this build has it with the same
+/// default boxes.
+fn config_of(meta: &Metadata, side: &Path) -> Result<SsdConfig, CheckpointError> {
+    let config = SsdConfig::from_name(&meta.config)
+        .ok_or_else(|| FileError::invalid(side, format!("unknown configuration {:?}", meta.config)))?;
+    if meta.priors_fnv1a != priors_fnv1a(config) {
+        return Err(FileError::invalid(
+            side,
+            format!("trained for other default boxes than this build's {config}"),
+        ));
+    }
+    Ok(config)
 }
 
 /// Loads the checkpoint at `path` into a trainer on `device` (weights, round
@@ -224,15 +253,7 @@ pub fn load_trainer(
     seed: u64,
 ) -> Result<Trainer, CheckpointError> {
     let meta = read_metadata(path)?;
-    let side = sidecar_path(path);
-    let config = SsdConfig::from_name(&meta.config)
-        .ok_or_else(|| FileError::invalid(&side, format!("unknown configuration {:?}", meta.config)))?;
-    if meta.priors_fnv1a != priors_fnv1a(config) {
-        return Err(FileError::invalid(
-            &side,
-            format!("trained for other default boxes than this build's {config}"),
-        ));
-    }
+    let config = config_of(&meta, &sidecar_path(path))?;
     let weights = read_tensors(path, &meta.weights_fnv1a, device)?;
     let moments = match &meta.optimizer {
         Some(opt) => Some((
@@ -241,10 +262,7 @@ pub fn load_trainer(
         )),
         None => None,
     };
-    let mut trainer = Trainer::new(config, device, params, seed).map_err(FileError::tensor(path))?;
-    trainer
-        .set_weights(&weights)
-        .map_err(|e| FileError::invalid(path, format!("does not fit {config}: {e}")))?;
+    let mut trainer = trainer_on(config, &weights, path, device, params, seed)?;
     if let Some((steps, moments)) = moments {
         let opt = optimizer_path(path);
         trainer
@@ -253,6 +271,49 @@ pub fn load_trainer(
             .map_err(|e| FileError::invalid(&opt, e.to_string()))?;
     }
     trainer.set_rounds(meta.rounds);
+    Ok(trainer)
+}
+
+/// [`load_trainer`] on a checkpoint held in memory (one without optimizer
+/// state, such as the shipped weights built into the binary): `sidecar` is
+/// the text of its `NAME.json`, `weights` the bytes of its
+/// `NAME.safetensors`, and `path` the name errors give it.
+pub fn load_trainer_from_memory(
+    sidecar: &str,
+    weights: &[u8],
+    path: &Path,
+    device: &Device,
+    params: AdamParams,
+    seed: u64,
+) -> Result<Trainer, CheckpointError> {
+    let side = sidecar_path(path);
+    let meta = parse_metadata(sidecar, &side)?;
+    if meta.optimizer.is_some() {
+        return Err(FileError::invalid(
+            &side,
+            "names an optimizer file, which an in-memory checkpoint does not have",
+        ));
+    }
+    let config = config_of(&meta, &side)?;
+    let tensors = parse_tensors(weights, path, &meta.weights_fnv1a, device)?;
+    let mut trainer = trainer_on(config, &tensors, path, device, params, seed)?;
+    trainer.set_rounds(meta.rounds);
+    Ok(trainer)
+}
+
+/// A fresh `config` trainer holding `weights` (read from `path`).
+fn trainer_on(
+    config: SsdConfig,
+    weights: &HashMap<String, Tensor>,
+    path: &Path,
+    device: &Device,
+    params: AdamParams,
+    seed: u64,
+) -> Result<Trainer, CheckpointError> {
+    let mut trainer = Trainer::new(config, device, params, seed).map_err(FileError::tensor(path))?;
+    trainer
+        .set_weights(weights)
+        .map_err(|e| FileError::invalid(path, format!("does not fit {config}: {e}")))?;
     Ok(trainer)
 }
 

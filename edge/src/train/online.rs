@@ -11,7 +11,7 @@ use super::augment::{self, BatchAugment, Sample};
 use super::average::WeightAverage;
 use super::replay::{ReplayMode, Reservoir};
 use crate::detect::detector::input_tensor;
-use crate::detect::encoding::{match_priors, MATCH_IOU};
+use crate::detect::encoding::{match_priors, Targets, MATCH_IOU};
 use crate::detect::priors::Prior;
 use crate::detect::{Detector, Ssd, SsdConfig};
 use crate::geometry::BBox;
@@ -252,7 +252,6 @@ impl Trainer {
     /// [`Trainer::step`] with BatchNorm normalising as `norm` says.
     fn step_with(&mut self, batch: &[Sample], norm: RoundNorm) -> Result<f32> {
         let images: Vec<&RgbImage> = batch.iter().map(|s| &s.image).collect();
-        let x = input_tensor(&images, self.config.input_size(), &self.device)?;
         let targets: Vec<_> = batch
             .iter()
             .map(|s| {
@@ -261,9 +260,15 @@ impl Trainer {
                 match_priors(&self.priors, &boxes, MATCH_IOU)
             })
             .collect();
+        self.step_on(&images, &targets, norm)
+    }
+
+    /// One optimizer step on `images` with their `targets`.
+    fn step_on(&mut self, images: &[&RgbImage], targets: &[Targets], norm: RoundNorm) -> Result<f32> {
+        let x = input_tensor(images, self.config.input_size(), &self.device)?;
         let ssd = &self.ssd;
         let (loss, grads) =
-            kernels::on_pool(|| ssd.loss_and_gradients(&x, norm == RoundNorm::Batch, &targets))?;
+            kernels::on_pool(|| ssd.loss_and_gradients(&x, norm == RoundNorm::Batch, targets))?;
         self.adam.step(&grads)?;
         loss.to_scalar::<f32>()
     }
@@ -274,6 +279,32 @@ impl Trainer {
     pub fn round(&mut self, frame: &RgbImage, bbox: BBox) -> Result<f32> {
         let batch = self.next_batch(frame, bbox);
         let loss = self.step_with(&batch, self.round_norm)?;
+        if let Some(average) = &mut self.average {
+            average.update()?;
+        }
+        self.rounds += 1;
+        Ok(loss)
+    }
+
+    /// A round that unlearns a wrong detection: a step on `frame` at the
+    /// input size where the priors overlapping `region` (frame pixels) by
+    /// [`MATCH_IOU`] are trained as background whatever the mining picks,
+    /// with `target`, if known, as the frame's object. Returns the loss
+    /// before the step.
+    pub fn negative_round(&mut self, frame: &RgbImage, region: BBox, target: Option<BBox>) -> Result<f32> {
+        let side = self.config.input_size() as u32;
+        let sample = augment::resized(
+            &Sample {
+                image: frame.clone(),
+                boxes: std::iter::once(region).chain(target).collect(),
+            },
+            side,
+        );
+        let relative = |b: &BBox| b.relative_to(side as f64, side as f64);
+        let objects: Vec<BBox> = sample.boxes[1..].iter().map(relative).collect();
+        let mut targets = match_priors(&self.priors, &objects, MATCH_IOU);
+        targets.force_background(&self.priors, &relative(&sample.boxes[0]), MATCH_IOU);
+        let loss = self.step_on(&[&sample.image], &[targets], self.round_norm)?;
         if let Some(average) = &mut self.average {
             average.update()?;
         }
@@ -337,28 +368,41 @@ impl Trainer {
 /// The detector the video path currently uses: it takes the latest
 /// snapshot for each frame and training swaps in a new one after a round.
 /// The lock is held only to clone or replace the pointer, never across a
-/// frame or a round.
+/// frame or a round. Each publication numbers the model ([`Published::version`]).
 pub struct Published {
-    current: RwLock<Arc<Detector>>,
+    current: RwLock<(u64, Arc<Detector>)>,
 }
 
 impl Published {
-    /// A slot holding `detector`.
+    /// A slot holding `detector`, version 0.
     pub fn new(detector: Detector) -> Self {
         Self {
-            current: RwLock::new(Arc::new(detector)),
+            current: RwLock::new((0, Arc::new(detector))),
         }
     }
 
     /// The latest published detector.
     pub fn latest(&self) -> Arc<Detector> {
+        self.latest_versioned().1
+    }
+
+    /// The latest published detector and its version.
+    pub fn latest_versioned(&self) -> (u64, Arc<Detector>) {
         self.current.read().unwrap_or_else(|e| e.into_inner()).clone()
     }
 
+    /// The version of the latest detector: 0 as created, one more per
+    /// [`Published::publish`].
+    pub fn version(&self) -> u64 {
+        self.current.read().unwrap_or_else(|e| e.into_inner()).0
+    }
+
     /// Makes `detector` the one later frames use; frames in flight finish on
-    /// the one they took.
-    pub fn publish(&self, detector: Detector) {
-        *self.current.write().unwrap_or_else(|e| e.into_inner()) = Arc::new(detector);
+    /// the one they took. Returns its version.
+    pub fn publish(&self, detector: Detector) -> u64 {
+        let mut current = self.current.write().unwrap_or_else(|e| e.into_inner());
+        *current = (current.0 + 1, Arc::new(detector));
+        current.0
     }
 }
 
@@ -582,6 +626,33 @@ mod tests {
             moved += usize::from((&raw[name] - start)?.abs()?.max_all()?.to_scalar::<f32>()? > 0.0);
         }
         assert!(moved > 0, "the round trained something");
+        Ok(())
+    }
+
+    #[test]
+    fn negative_rounds_push_the_detections_in_the_region_to_background() -> Result<()> {
+        let dev = Device::Cpu;
+        let mut trainer = Trainer::new(SsdConfig::Tiny, &dev, AdamParams::default(), 1)?;
+        let side = SsdConfig::Tiny.input_size() as u32;
+        let frame = RgbImage::from_fn(side, side, |x, y| {
+            image::Rgb([(x * 3 % 256) as u8, (y * 5 % 256) as u8, 90])
+        });
+        let region = BBox::new(10.0, 12.0, 30.0, 30.0);
+        let score_in_region = |trainer: &Trainer| -> Result<f64> {
+            let detections = trainer.snapshot()?.detect(&frame)?;
+            Ok(detections
+                .iter()
+                .filter(|d| d.bbox.iou(&region) >= 0.3)
+                .map(|d| d.score)
+                .fold(0.0, f64::max))
+        };
+        let before = score_in_region(&trainer)?;
+        for _ in 0..5 {
+            assert!(trainer.negative_round(&frame, region, None)?.is_finite());
+        }
+        let after = score_in_region(&trainer)?;
+        assert!(after < before, "the region's best score went {before} -> {after}");
+        assert_eq!(trainer.rounds(), 5);
         Ok(())
     }
 

@@ -1,0 +1,518 @@
+//! `clickbait-edge serve` over the network: each test starts the server as
+//! its own process on 127.0.0.1 port 0 (on a short rendered folder) and
+//! talks to it with a tonic client, every wait inside a timeout.
+//!
+//! - the paper's scripted user, clicking from the folder's ground truth on
+//!   the frame ids it receives: rounds happen, tracking trains without
+//!   clicks, and the published model's AP on the test phase rises;
+//! - bad input gets its status code and the server keeps serving, negative
+//!   clicks name a detection;
+//! - checkpoints go out and back in, and bad uploads change nothing;
+//! - a token guards every call.
+
+use clickbait_edge::geometry::BBox;
+use clickbait_edge::scenario::{Phase, Scenario, ScenarioName, ScenarioSpec};
+use clickbait_edge::sequence::Sequence;
+use clickbait_proto::v1 as pb;
+use pb::edge_client::EdgeClient;
+use std::path::Path;
+use std::process::Stdio;
+use std::time::Duration;
+use tokio::io::{AsyncBufReadExt, BufReader};
+use tokio::time::{timeout, Instant};
+use tokio_stream::StreamExt;
+use tonic::transport::Channel;
+use tonic::Code;
+
+/// Loading the models and the test folder, on a busy 2-core machine.
+const STARTUP: Duration = Duration::from_secs(120);
+/// One call.
+const CALL: Duration = Duration::from_secs(30);
+
+/// A short, small render of a scenario phase.
+fn render(phase: Phase, frames: usize, dir: &Path) -> Sequence {
+    let spec = ScenarioSpec {
+        frames,
+        width: 360,
+        height: 360,
+        detail: 0.5,
+        ..ScenarioSpec::new(ScenarioName::CarChaser, phase, 3)
+    };
+    Scenario::new(spec).unwrap().write(dir, |_, _| {}).unwrap();
+    Sequence::open(dir).unwrap()
+}
+
+/// A server process, killed when dropped.
+struct Edge {
+    _child: tokio::process::Child,
+    url: String,
+}
+
+impl Edge {
+    /// Starts `serve` with `args` and waits for its `listening on` line.
+    async fn start(args: &[&str]) -> Edge {
+        let mut child = tokio::process::Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
+            .args(["serve", "--listen", "127.0.0.1:0"])
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .kill_on_drop(true)
+            .spawn()
+            .expect("starting clickbait-edge serve");
+        let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+        let line = timeout(STARTUP, lines.next_line())
+            .await
+            .expect("the server did not start in time")
+            .unwrap()
+            .expect("the server exited before listening");
+        let addr = line
+            .strip_prefix("listening on ")
+            .expect("a `listening on ADDR` line");
+        Edge {
+            _child: child,
+            url: format!("http://{addr}"),
+        }
+    }
+
+    async fn client(&self) -> EdgeClient<Channel> {
+        timeout(CALL, EdgeClient::connect(self.url.clone()))
+            .await
+            .expect("connecting in time")
+            .expect("connecting")
+    }
+}
+
+/// Waits for `f` within [`CALL`].
+async fn within<T>(f: impl std::future::Future<Output = T>) -> T {
+    timeout(CALL, f).await.expect("no answer in time")
+}
+
+fn to_bbox(b: &pb::BoundingBox) -> BBox {
+    BBox::new(b.x, b.y, b.w, b.h)
+}
+
+#[tokio::test]
+async fn the_scripted_user_trains_the_edge_over_the_network() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (train_dir, test_dir) = (tmp.path().join("train"), tmp.path().join("test"));
+    let train = render(Phase::Train, 80, &train_dir);
+    render(Phase::Test, 24, &test_dir);
+    let edge = Edge::start(&[
+        "--source",
+        train_dir.to_str().unwrap(),
+        "--fps",
+        "8",
+        "--test",
+        test_dir.to_str().unwrap(),
+        "--test-every",
+        "1",
+    ])
+    .await;
+    let mut client = edge.client().await;
+    let mut updates = within(client.subscribe(pb::SubscribeRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    let mut reports = within(client.training_reports(pb::TrainingReportsRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+
+    let (mut clicks, mut clicked_rounds, mut tracked_rounds) = (0, 0, 0);
+    // Updates already on their way when a click lands still show the old
+    // state: no second click until a second of frames has passed.
+    let mut quiet_until = 0;
+    let mut ap: Vec<(u64, f64)> = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(420);
+    let enough = |ap: &[(u64, f64)], tracked: usize| {
+        tracked >= 5 && ap.iter().any(|&(v, _)| v == 0) && ap.iter().any(|&(v, _)| v >= 12)
+    };
+    while !enough(&ap, tracked_rounds) {
+        assert!(
+            Instant::now() < deadline,
+            "not enough training in time: {clicks} clicks, {clicked_rounds} clicked and {tracked_rounds} tracked rounds, AP {ap:?}"
+        );
+        tokio::select! {
+            update = updates.next() => {
+                let update = update.expect("the update stream ended").unwrap();
+                let truth = train.truth((update.frame_id % train.len() as u64) as usize);
+                let waiting = update.state == pb::EngineState::Waiting as i32;
+                let tracked = update.tracker.as_ref().map(to_bbox);
+                match (waiting, truth, tracked) {
+                    (true, Some(target), _) if update.frame_id > quiet_until => {
+                        let (x, y) = target.center();
+                        let request = pb::ClickRequest { frame_id: update.frame_id, x, y };
+                        match within(client.click(request)).await {
+                            Ok(reply) => {
+                                clicks += 1;
+                                quiet_until = update.frame_id + 8;
+                                assert!(reply.get_ref().bbox.is_some());
+                            }
+                            // The frame may have left the ring meanwhile.
+                            Err(status) => assert_eq!(status.code(), Code::NotFound, "{status}"),
+                        }
+                    }
+                    // The paper's user stops a tracker that is off the target.
+                    (false, truth, Some(tracked))
+                        if truth.is_none_or(|t| t.iou(&tracked) < 0.5) =>
+                    {
+                        within(client.stop_tracking(pb::StopTrackingRequest {})).await.unwrap();
+                    }
+                    _ => {}
+                }
+            }
+            report = reports.next() => {
+                let report = report.expect("the report stream ended").unwrap();
+                assert!(report.error.is_empty(), "a round failed: {}", report.error);
+                match report.ap {
+                    Some(value) => ap.push((report.model_version, value)),
+                    None if report.clicked => clicked_rounds += 1,
+                    None => tracked_rounds += 1,
+                }
+            }
+        }
+    }
+    assert!(
+        clicks > 0 && clicked_rounds > 0,
+        "{clicks} clicks, {clicked_rounds} clicked rounds"
+    );
+    let p0 = ap.iter().find(|&&(v, _)| v == 0).unwrap().1;
+    let best = ap
+        .iter()
+        .filter(|&&(v, _)| v > 0)
+        .map(|&(_, p)| p)
+        .fold(0.0, f64::max);
+    assert!(best > p0, "the AP did not rise: {ap:?}");
+    let status = within(client.status(pb::StatusRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    let counters = status.counters.unwrap();
+    assert!(counters.rounds_finished as usize >= clicked_rounds + tracked_rounds);
+    assert!(status.model_version >= 12);
+    eprintln!("{clicks} clicks, {clicked_rounds} clicked and {tracked_rounds} tracked rounds, AP {ap:?}, {counters:?}");
+}
+
+#[tokio::test]
+async fn bad_requests_get_their_codes_and_the_server_keeps_serving() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("seq");
+    render(Phase::Train, 30, &dir);
+    let edge = Edge::start(&[
+        "--source",
+        dir.to_str().unwrap(),
+        "--fps",
+        "20",
+        "--ring-seconds",
+        "0.5",
+    ])
+    .await;
+    let mut client = edge.client().await;
+
+    // A subscriber that leaves mid-stream disturbs nobody.
+    let mut leaving = within(client.subscribe(pb::SubscribeRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    within(leaving.next()).await.unwrap().unwrap();
+    drop(leaving);
+    let mut updates = within(client.subscribe(pb::SubscribeRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    let first = within(updates.next()).await.unwrap().unwrap();
+    let size = within(client.status(pb::StatusRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!((size.frame_width, size.frame_height), (360, 360));
+
+    let click = |frame_id, x, y| pb::ClickRequest { frame_id, x, y };
+    let code = |r: Result<tonic::Response<pb::ClickReply>, tonic::Status>| r.unwrap_err().code();
+    let newest = within(updates.next()).await.unwrap().unwrap().frame_id;
+    assert_eq!(
+        code(within(client.click(click(newest, 400.0, 10.0))).await),
+        Code::InvalidArgument
+    );
+    assert_eq!(
+        code(within(client.click(click(newest, f64::NAN, 10.0))).await),
+        Code::InvalidArgument
+    );
+    assert_eq!(
+        code(within(client.click(click(newest + 1000, 10.0, 10.0))).await),
+        Code::NotFound
+    );
+    // The ring keeps half a second: 10 frames at 20 fps.
+    while within(updates.next()).await.unwrap().unwrap().frame_id < first.frame_id + 40 {}
+    assert_eq!(
+        code(within(client.click(click(first.frame_id, 10.0, 10.0))).await),
+        Code::NotFound
+    );
+
+    // A negative click names a detection on the frame, inside the frame.
+    let with_boxes = loop {
+        let update = within(updates.next()).await.unwrap().unwrap();
+        if !update.detections.is_empty() {
+            break update;
+        }
+    };
+    let wrong = to_bbox(with_boxes.detections[0].bbox.as_ref().unwrap());
+    let (cx, cy) = wrong.center();
+    let negative = within(client.negative_click(click(with_boxes.frame_id, cx, cy)))
+        .await
+        .unwrap();
+    let region = to_bbox(negative.get_ref().region.as_ref().unwrap());
+    assert!((region.x..region.right()).contains(&cx) && (region.y..region.bottom()).contains(&cy));
+    let outside = within(client.negative_click(click(with_boxes.frame_id, -1.0, cy))).await;
+    assert_eq!(outside.unwrap_err().code(), Code::InvalidArgument);
+
+    // A checkpoint goes out and back in.
+    let chunks: Vec<pb::CheckpointChunk> = within(async {
+        let stream = client
+            .download_checkpoint(pb::DownloadCheckpointRequest {})
+            .await
+            .unwrap()
+            .into_inner();
+        stream.map(Result::unwrap).collect().await
+    })
+    .await;
+    assert!(chunks.len() > 1 && chunks[0].total_size > 0);
+    let upload = |chunks: Vec<pb::CheckpointChunk>| {
+        let mut client = client.clone();
+        async move { within(client.upload_checkpoint(tokio_stream::iter(chunks))).await }
+    };
+    let before = within(client.status(pb::StatusRequest {}))
+        .await
+        .unwrap()
+        .into_inner()
+        .model_version;
+    let truncated = chunks[..chunks.len() - 1].to_vec();
+    assert_eq!(upload(truncated).await.unwrap_err().code(), Code::InvalidArgument);
+    let mut corrupt = chunks.clone();
+    corrupt[1].data[7] ^= 0x5a;
+    assert_eq!(upload(corrupt).await.unwrap_err().code(), Code::InvalidArgument);
+    let mut unannounced = chunks.clone();
+    unannounced[0].total_size = 0;
+    assert_eq!(
+        upload(unannounced).await.unwrap_err().code(),
+        Code::InvalidArgument
+    );
+    let after = within(client.status(pb::StatusRequest {}))
+        .await
+        .unwrap()
+        .into_inner()
+        .model_version;
+    assert_eq!(after, before, "a refused upload published nothing");
+    let loaded = upload(chunks).await.unwrap().into_inner();
+    assert!(loaded.model_version > before);
+
+    // Pause, resume and reset answer; frames still flow.
+    assert!(
+        within(client.pause_training(pb::PauseTrainingRequest {}))
+            .await
+            .unwrap()
+            .into_inner()
+            .paused
+    );
+    assert!(
+        !within(client.resume_training(pb::ResumeTrainingRequest {}))
+            .await
+            .unwrap()
+            .into_inner()
+            .paused
+    );
+    let reset = within(client.reset(pb::ResetRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(reset.model_version > loaded.model_version);
+    let frames = within(client.frames(pb::FramesRequest { quality: 70 }))
+        .await
+        .unwrap();
+    let jpeg = within(frames.into_inner().next()).await.unwrap().unwrap();
+    assert_eq!(&jpeg.jpeg[..2], [0xff, 0xd8], "a JPEG");
+    let bad_quality = within(client.frames(pb::FramesRequest { quality: 101 })).await;
+    assert_eq!(bad_quality.unwrap_err().code(), Code::InvalidArgument);
+    assert!(
+        within(updates.next()).await.unwrap().is_ok(),
+        "the first subscriber is still served"
+    );
+}
+
+#[tokio::test]
+async fn a_token_guards_every_call() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("seq");
+    render(Phase::Train, 8, &dir);
+    let edge = Edge::start(&["--source", dir.to_str().unwrap(), "--token", "s3cret"]).await;
+    let channel = within(Channel::from_shared(edge.url.clone()).unwrap().connect())
+        .await
+        .unwrap();
+    let with = |token: &'static str| {
+        EdgeClient::with_interceptor(channel.clone(), move |mut r: tonic::Request<()>| {
+            r.metadata_mut().insert("authorization", token.parse().unwrap());
+            Ok(r)
+        })
+    };
+    let mut none = EdgeClient::new(channel.clone());
+    assert_eq!(
+        within(none.status(pb::StatusRequest {}))
+            .await
+            .unwrap_err()
+            .code(),
+        Code::Unauthenticated
+    );
+    let mut wrong = with("Bearer guess");
+    assert_eq!(
+        within(wrong.status(pb::StatusRequest {}))
+            .await
+            .unwrap_err()
+            .code(),
+        Code::Unauthenticated
+    );
+    let subscribed = within(wrong.subscribe(pb::SubscribeRequest {})).await;
+    assert_eq!(subscribed.unwrap_err().code(), Code::Unauthenticated);
+    let status = within(with("Bearer s3cret").status(pb::StatusRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(status.model, "ssd-light-fine");
+    assert_eq!(status.id.len(), 16);
+}
+
+#[test]
+fn without_a_token_only_loopback_is_served() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
+        .args(["serve", "--listen", "0.0.0.0:0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("loopback"), "{stderr}");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
+        .args(["serve", "--source", "rtsp://127.0.0.1:8554/cam"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("RTSP"));
+}
+
+#[tokio::test]
+async fn a_stock_client_lists_and_calls_the_service_by_reflection() {
+    let python = std::env::var("CLICKBAIT_PYTHON").unwrap_or_else(|_| "python3".to_string());
+    let ok = std::process::Command::new(&python)
+        .args(["-c", "import grpc, grpc_reflection"])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        ok,
+        "{python} cannot import grpc and grpc_reflection: run scripts/test \
+         (it installs grpcio and grpcio-reflection in .venv-test and sets CLICKBAIT_PYTHON)"
+    );
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("seq");
+    render(Phase::Train, 8, &dir);
+    let edge = Edge::start(&["--source", dir.to_str().unwrap(), "--name", "reflected"]).await;
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/grpc_reflection.py");
+    let addr = edge.url.strip_prefix("http://").unwrap().to_string();
+    let out = within(
+        tokio::process::Command::new(&python)
+            .arg(script)
+            .arg(addr)
+            .output(),
+    )
+    .await
+    .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("\"clickbait.v1.Edge\""), "{stdout}");
+    assert!(
+        stdout.contains("grpc.reflection.v1alpha.ServerReflection"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("\"name\": \"reflected\""), "{stdout}");
+    assert!(stdout.contains("\"model\": \"ssd-light-fine\""), "{stdout}");
+}
+
+#[tokio::test]
+async fn tls_with_a_token_serves_only_tls_clients() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (cert, key) = (tmp.path().join("cert.pem"), tmp.path().join("key.pem"));
+    let made = std::process::Command::new("openssl")
+        .args([
+            "req",
+            "-x509",
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:prime256v1",
+            "-nodes",
+            "-days",
+            "1",
+        ])
+        .args([
+            "-subj",
+            "/CN=localhost",
+            "-addext",
+            "subjectAltName=DNS:localhost",
+        ])
+        .arg("-keyout")
+        .arg(&key)
+        .arg("-out")
+        .arg(&cert)
+        .output()
+        .expect("openssl (scripts/test installs it)");
+    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+    let dir = tmp.path().join("seq");
+    render(Phase::Train, 8, &dir);
+    let (cert_arg, key_arg) = (cert.to_str().unwrap(), key.to_str().unwrap());
+    let args = [
+        "--source",
+        dir.to_str().unwrap(),
+        "--token",
+        "t0k",
+        "--tls-cert",
+        cert_arg,
+        "--tls-key",
+        key_arg,
+    ];
+    let edge = Edge::start(&args).await;
+    let url = edge.url.replace("http://", "https://");
+    let tls = tonic::transport::ClientTlsConfig::new()
+        .ca_certificate(tonic::transport::Certificate::from_pem(
+            std::fs::read(&cert).unwrap(),
+        ))
+        .domain_name("localhost");
+    let channel = within(
+        Channel::from_shared(url)
+            .unwrap()
+            .tls_config(tls)
+            .unwrap()
+            .connect(),
+    )
+    .await
+    .unwrap();
+    let mut client = EdgeClient::with_interceptor(channel, |mut r: tonic::Request<()>| {
+        r.metadata_mut()
+            .insert("authorization", "Bearer t0k".parse().unwrap());
+        Ok(r)
+    });
+    let status = within(client.status(pb::StatusRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!((status.frame_width, status.frame_height), (360, 360));
+    // A plaintext client gets no answer it can read.
+    let plain = timeout(CALL, async {
+        let mut client = EdgeClient::connect(edge.url.clone()).await?;
+        client.status(pb::StatusRequest {}).await?;
+        Ok::<(), Box<dyn std::error::Error + Send + Sync>>(())
+    })
+    .await
+    .expect("an answer in time");
+    assert!(plain.is_err(), "a plaintext call succeeded on a TLS server");
+}

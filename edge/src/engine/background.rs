@@ -359,7 +359,11 @@ fn work(
                 let _ = reply.send(replace(shared, &mut trainer, pool, fresh()));
             }
             Next::Command(Command::Load(weights, reply)) => {
-                let loaded = fresh().and_then(|mut t| t.set_weights(&weights).map(|()| t));
+                let loaded = fresh().and_then(|mut t| {
+                    t.set_weights(&weights)
+                        .map(|()| t)
+                        .map_err(candle_core::Error::wrap)
+                });
                 let _ = reply.send(replace(shared, &mut trainer, pool, loaded));
             }
             Next::Command(Command::Weights(reply)) => {

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Our click segmenter against OpenCV's GrabCut, from the same clicks.
 
-    python3 bench/compare_grabcut.py DIR [DIR ...] [--edge PATH] [--weights FILE]
+    python3 bench/compare_grabcut.py [DIR ...] [--list FILE] [--every N] [--edge PATH] [--weights FILE]
 
 For each sequence folder (img/ + groundtruth.txt, the contract's layout) and
 each target frame, a click at the ground-truth box centre is turned into a box
@@ -17,7 +17,12 @@ two ways, both scored by IoU with the ground truth:
   else the closest one, its box, a 20x20 box when empty, both sides +20 % when
   the smaller side is under a tenth of the frame's smaller dimension, clipped).
 
-Prints both methods' mean / median box IoU and ms per click side by side.
+Prints, per folder, the target's size (median and range of its box's longer
+side), both methods' mean tight-box IoU (the region's box, or the fallback,
+before the +20 % rule: `mean_tight_iou`), their mean training-box IoU and ms
+per click, then the mean over folders. `--list FILE` adds the folders listed
+in FILE (one a line, as data/real/eval.txt from scripts/real-data);
+`--every N` clicks on every Nth target frame only, the same frames for both.
 Frame decoding is outside both timings.
 
 On first use it creates bench/.venv and installs opencv-contrib-python-headless
@@ -77,10 +82,11 @@ def region_box(mask, click):
     return float(xs.min()), float(ys.min()), float(xs.max() + 1 - xs.min()), float(ys.max() + 1 - ys.min())
 
 
-def finish_box(region, click, width, height):
-    """Fallback box, thin-box enlargement, clip: the paper's last steps."""
+def finish_box(region, click, width, height, grow=True):
+    """Fallback box, thin-box enlargement (unless `grow` is false: the tight
+    box), clip: the paper's last steps."""
     x, y, w, h = region or (click[0] - FALLBACK_SIDE / 2, click[1] - FALLBACK_SIDE / 2, FALLBACK_SIDE, FALLBACK_SIDE)
-    if min(w, h) < THIN_SHARE * min(width, height):
+    if grow and min(w, h) < THIN_SHARE * min(width, height):
         cx, cy = x + w / 2, y + h / 2
         w, h = w * THIN_GROWTH, h * THIN_GROWTH
         x, y = cx - w / 2, cy - h / 2
@@ -90,7 +96,7 @@ def finish_box(region, click, width, height):
 
 
 def grabcut_box(image, click):
-    """GrabCut from one click; returns the post-processed box."""
+    """GrabCut from one click; returns the post-processed box and the tight box."""
     import cv2
     import numpy as np
 
@@ -106,41 +112,49 @@ def grabcut_box(image, click):
     cv2.grabCut(roi, mask, None, bgd, fgd, ITERATIONS, cv2.GC_INIT_WITH_MASK)
     full = np.zeros((height, width), bool)
     full[ry : ry + rh, rx : rx + rw] = (mask == cv2.GC_FGD) | (mask == cv2.GC_PR_FGD)
-    return finish_box(region_box(full, click), click, width, height)
+    region = region_box(full, click)
+    return finish_box(region, click, width, height), finish_box(region, click, width, height, grow=False)
 
 
-def score_grabcut(seq):
-    """GrabCut over every target frame; the contract's segment figures."""
+def score_grabcut(seq, every):
+    """GrabCut over every `every`th target frame; the contract's segment figures."""
     import cv2
 
     frames = sorted(p for p in (seq / "img").iterdir() if p.suffix.lower() in FRAME_SUFFIXES)
     truth = read_groundtruth(seq)
     if len(frames) != len(truth):
         sys.exit(f"{seq}: {len(truth)} ground-truth lines for {len(frames)} frames")
-    ious, ms = [], []
-    for path, box in zip(frames, truth):
-        if box is None:
-            continue
+    ious, tight_ious, ms = [], [], []
+    targets = [(path, box) for path, box in zip(frames, truth) if box is not None]
+    for path, box in targets[::every]:
         image = cv2.imread(str(path))
         h, w = image.shape[:2]
         click = (min(max(box[0] + box[2] / 2, 0.0), w - 1e-6), min(max(box[1] + box[3] / 2, 0.0), h - 1e-6))
         start = time.perf_counter()
-        got = grabcut_box(image, click)
+        got, tight = grabcut_box(image, click)
         ms.append((time.perf_counter() - start) * 1e3)
         ious.append(iou(got, box))
+        tight_ious.append(iou(tight, box))
     if not ious:
         sys.exit(f"{seq}: no frame has the target")
     return {
         "frames": len(ious),
         "mean_box_iou": statistics.fmean(ious),
         "median_box_iou": statistics.median(ious),
+        "mean_tight_iou": statistics.fmean(tight_ious),
         "ms_per_click": statistics.fmean(ms),
     }
 
 
-def score_ours(seq, edge, weights):
-    """`clickbait-edge segment --seq DIR --json`."""
-    command = [str(edge), "segment", "--seq", str(seq), "--json"]
+def target_size(seq, every):
+    """Median, smallest and largest longer side of the clicked frames' boxes."""
+    sides = [max(b[2], b[3]) for b in [b for b in read_groundtruth(seq) if b is not None][::every]]
+    return statistics.median(sides), min(sides), max(sides)
+
+
+def score_ours(seq, edge, weights, every):
+    """`clickbait-edge segment --seq DIR --every N --json`."""
+    command = [str(edge), "segment", "--seq", str(seq), "--every", str(every), "--json"]
     if weights:
         command += ["--weights", str(weights)]
     out = subprocess.run(command, check=True, capture_output=True, text=True).stdout
@@ -150,21 +164,47 @@ def score_ours(seq, edge, weights):
 def main():
     ensure_venv(PACKAGES, ["cv2", "numpy"])
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("dirs", nargs="+", type=Path, help="sequence folders")
+    parser.add_argument("dirs", nargs="*", type=Path, help="sequence folders")
+    parser.add_argument("--list", type=Path, help="a file listing more folders, one a line")
+    parser.add_argument("--every", type=int, default=1, help="click on every Nth target frame")
     parser.add_argument("--edge", type=Path, default=ROOT / "target" / "release" / "clickbait-edge")
     parser.add_argument("--weights", type=Path, help="segmenter weights (default: the shipped ones)")
     args = parser.parse_args()
     if not args.edge.exists():
         sys.exit(f"{args.edge} not found: cargo build --release -p clickbait-edge")
-    header = f"{'folder':<28} {'method':<8} {'frames':>6} {'mean IoU':>9} {'median IoU':>11} {'ms/click':>9}"
+    dirs = list(args.dirs)
+    if args.list:
+        dirs += [Path(line.strip()) for line in args.list.read_text().splitlines() if line.strip()]
+    if not dirs:
+        sys.exit("give sequence folders or --list FILE")
+    header = (
+        f"{'folder':<22} {'clicks':>6} {'target px':>14} {'tight IoU ours':>14} {'GrabCut':>8}"
+        f" {'box IoU ours':>12} {'GrabCut':>8} {'ms ours':>8} {'GrabCut':>8}"
+    )
     print(header)
     print("-" * len(header))
-    for seq in args.dirs:
-        for name, result in (("ours", score_ours(seq, args.edge, args.weights)), ("grabcut", score_grabcut(seq))):
-            print(
-                f"{seq.name:<28} {name:<8} {result['frames']:>6} {result['mean_box_iou']:>9.3f}"
-                f" {result['median_box_iou']:>11.3f} {result['ms_per_click']:>9.1f}"
-            )
+    rows = []
+    for seq in dirs:
+        ours, grabcut = score_ours(seq, args.edge, args.weights, args.every), score_grabcut(seq, args.every)
+        median, low, high = target_size(seq, args.every)
+        rows.append((ours, grabcut))
+        print(
+            f"{seq.name:<22} {ours['frames']:>6} {f'{median:.0f} ({low:.0f}-{high:.0f})':>14}"
+            f" {ours['mean_tight_iou']:>14.3f} {grabcut['mean_tight_iou']:>8.3f}"
+            f" {ours['mean_box_iou']:>12.3f} {grabcut['mean_box_iou']:>8.3f}"
+            f" {ours['ms_per_click']:>8.1f} {grabcut['ms_per_click']:>8.1f}"
+        )
+    if len(rows) > 1:
+        mean = lambda i, key: statistics.fmean(r[i][key] for r in rows)  # noqa: E731
+        print("-" * len(header))
+        print(
+            f"{'mean of folders':<22} {sum(r[0]['frames'] for r in rows):>6} {'':>14}"
+            f" {mean(0, 'mean_tight_iou'):>14.3f} {mean(1, 'mean_tight_iou'):>8.3f}"
+            f" {mean(0, 'mean_box_iou'):>12.3f} {mean(1, 'mean_box_iou'):>8.3f}"
+            f" {mean(0, 'ms_per_click'):>8.1f} {mean(1, 'ms_per_click'):>8.1f}"
+        )
+        below = [seq.name for seq, (o, g) in zip(dirs, rows) if o["mean_tight_iou"] <= g["mean_tight_iou"]]
+        print(f"ours not above GrabCut (tight IoU): {', '.join(below) or 'none'}")
 
 
 if __name__ == "__main__":

@@ -7,11 +7,14 @@
 //! mask; while the clicked region reaches an inner edge of the window, the
 //! window doubles, so small objects are seen at native resolution and large
 //! ones whole. The paper's rules turn the mask into the box
-//! ([`postprocess`]). [`pretrain`] trains the network on the renderer's
-//! object scenes; [`weights`] reads and writes its file.
+//! ([`postprocess`]); [`overlay`] draws what a click gave. [`pretrain`] trains
+//! the network on the renderer's object scenes and, through [`boxed`], on
+//! real sequence folders; [`weights`] reads and writes its file.
 
+pub mod boxed;
 pub mod click_map;
 pub mod net;
+pub mod overlay;
 pub mod postprocess;
 pub mod pretrain;
 pub mod weights;
@@ -60,6 +63,9 @@ pub enum SegmentError {
 pub struct SegmentResult {
     /// The box after the paper's post-processing, in frame coordinates.
     pub bbox: BBox,
+    /// The tight box: the same before the +20 % rule for small boxes
+    /// ([`postprocess::tight_box`]).
+    pub tight: BBox,
     /// The selected region's box before the fallback and enlargement rules
     /// (`None` when the mask was empty).
     pub region: Option<BBox>,
@@ -177,6 +183,7 @@ impl Segmenter {
                 None => {
                     return Ok(SegmentResult {
                         bbox: postprocess::finish_box(region, click, frame),
+                        tight: postprocess::tight_box(region, click, frame),
                         region,
                         mask,
                         windows,

@@ -143,16 +143,33 @@ pub fn region_box(window: &WindowMask, click: (f64, f64)) -> Option<BBox> {
     regions.bbox(k).map(|b| BBox::new(b.x + ox, b.y + oy, b.w, b.h))
 }
 
+/// Steps 3 and 5 without step 4: the region's box, or the fallback box when
+/// there is none, clipped to the `frame` (width, height). The segmenter's
+/// quality is measured on this tight box (`mean_tight_iou`): the 20 % rule
+/// is the detector's training convention, not the object's extent.
+pub fn tight_box(region: Option<BBox>, click: (f64, f64), frame: (u32, u32)) -> BBox {
+    clip_keeping_click(region.unwrap_or_else(|| fallback(click)), click, frame)
+}
+
 /// Steps 3 to 5: the fallback box when there is no region, the thin-box
 /// enlargement and the clip to the `frame` (width, height).
 pub fn finish_box(region: Option<BBox>, click: (f64, f64), frame: (u32, u32)) -> BBox {
-    let (fw, fh) = (frame.0 as f64, frame.1 as f64);
-    let mut b = region.unwrap_or_else(|| BBox::from_center(click.0, click.1, FALLBACK_SIDE, FALLBACK_SIDE));
-    if b.w.min(b.h) < THIN_SHARE * fw.min(fh) {
+    let mut b = region.unwrap_or_else(|| fallback(click));
+    if b.w.min(b.h) < THIN_SHARE * frame.0.min(frame.1) as f64 {
         b = b.grown(THIN_GROWTH);
     }
-    // A click inside the frame always leaves some box; the fallback keeps
-    // the click's own pixel for clicks at the very edge.
+    clip_keeping_click(b, click, frame)
+}
+
+/// The [`FALLBACK_SIDE`] square centred on the click.
+fn fallback(click: (f64, f64)) -> BBox {
+    BBox::from_center(click.0, click.1, FALLBACK_SIDE, FALLBACK_SIDE)
+}
+
+/// `b` clipped to the `frame`. A click inside the frame always leaves some
+/// box: when nothing of `b` is left, the click's own pixel.
+fn clip_keeping_click(b: BBox, click: (f64, f64), frame: (u32, u32)) -> BBox {
+    let (fw, fh) = (frame.0 as f64, frame.1 as f64);
     b.clip(fw, fh).unwrap_or_else(|| {
         BBox::new(
             click.0.floor().clamp(0.0, fw - 1.0),
@@ -272,6 +289,20 @@ mod tests {
         assert_eq!(
             finish_box(None, (70.0, 70.0), (150, 150)),
             BBox::new(60.0, 60.0, 20.0, 20.0)
+        );
+    }
+
+    #[test]
+    fn the_tight_box_is_the_region_or_the_fallback_without_growth() {
+        let region = BBox::new(100.0, 100.0, 30.0, 20.0);
+        assert_eq!(tight_box(Some(region), (0.0, 0.0), (720, 720)), region);
+        assert_eq!(
+            tight_box(None, (300.0, 200.0), (720, 720)),
+            BBox::new(290.0, 190.0, 20.0, 20.0)
+        );
+        assert_eq!(
+            tight_box(None, (0.0, 0.0), (720, 720)),
+            BBox::new(0.0, 0.0, 10.0, 10.0)
         );
     }
 

@@ -6,15 +6,18 @@
 //! box centre, as the scripted user clicks, else a random pixel of the
 //! object), a window around the click from a little smaller than the object
 //! (so the network learns to run masks out to the window's edge, which is
-//! what makes [`super::Segmenter`] grow the window) to six times its size,
-//! and that object's mask as the target; every other object is background.
-//! Strong appearance augmentation (colour, lighting, blur, noise, JPEG) and
-//! flips keep the network from learning the renderer's look, so it carries
-//! over to photographs.
+//! what makes [`super::Segmenter`] grow the window) to sixteen times its
+//! size, and that object's mask as the target; every other object is
+//! background. Strong appearance augmentation (colour, lighting, blur,
+//! noise, JPEG) and flips keep the network from learning the renderer's
+//! look. Real sequence folders can supply a share of the examples
+//! ([`super::boxed`]), with their boxes as targets.
 
+use super::boxed::BoxedFrames;
 use super::click_map::{self, Window};
 use super::net::{self, SegNet, INPUT, OUTPUT};
 use super::weights::{self, WeightsError, WeightsInfo};
+use crate::geometry::BBox;
 use crate::resize;
 use crate::scenario::objects::{render_object_scene, ObjectScene};
 use crate::train::augment::{photometric, Sample};
@@ -79,9 +82,8 @@ pub fn example(scene: &ObjectScene, rng: &mut impl Rng) -> Option<Example> {
             y as f64 + rng.random_range(0.0..1.0),
         )
     };
-    let side = bbox.w.max(bbox.h) * rng.random_range(0.8f64.ln()..16f64.ln()).exp();
-    let window = Window::around(click, side.max(MIN_WINDOW) as u32, frame);
-    let mut patch = click_map::crop_resized(&scene.image, &window, INPUT);
+    let window = training_window(&bbox, click, frame, rng);
+    let patch = click_map::crop_resized(&scene.image, &window, INPUT);
     let object = GrayImage::from_fn(window.w, window.h, |x, y| {
         Luma([
             if scene.instances.get_pixel(window.x + x, window.y + y).0[0] == label {
@@ -91,8 +93,34 @@ pub fn example(scene: &ObjectScene, rng: &mut impl Rng) -> Option<Example> {
             },
         ])
     });
-    let mut mask = resize::gray(&object, OUTPUT as u32, OUTPUT as u32);
-    let mut at = window.to_input(click, INPUT);
+    let mask = resize::gray(&object, OUTPUT as u32, OUTPUT as u32);
+    Some(finish(patch, mask, window.to_input(click, INPUT), rng))
+}
+
+/// The window of an example for an object with box `bbox` clicked at
+/// `click` on a `frame` (width, height): from a little smaller than the
+/// object (so the network learns to run masks out to the window's edge,
+/// which is what makes [`super::Segmenter`] grow the window) to sixteen
+/// times its size.
+pub(super) fn training_window(
+    bbox: &BBox,
+    click: (f64, f64),
+    frame: (u32, u32),
+    rng: &mut impl Rng,
+) -> Window {
+    let side = bbox.w.max(bbox.h) * rng.random_range(0.8f64.ln()..16f64.ln()).exp();
+    Window::around(click, side.max(MIN_WINDOW) as u32, frame)
+}
+
+/// An example from a window's `patch` (network input size), its target
+/// `mask` ([`OUTPUT`] side) and the click `at` (input coordinates): random
+/// flips, appearance augmentation, the network's planes.
+pub(super) fn finish(
+    mut patch: RgbImage,
+    mut mask: GrayImage,
+    mut at: (f64, f64),
+    rng: &mut impl Rng,
+) -> Example {
     if rng.random_bool(0.5) {
         patch = imageops::flip_horizontal(&patch);
         mask = imageops::flip_horizontal(&mask);
@@ -103,10 +131,10 @@ pub fn example(scene: &ObjectScene, rng: &mut impl Rng) -> Option<Example> {
         mask = imageops::flip_vertical(&mask);
         at.1 = INPUT as f64 - at.1;
     }
-    Some(Example {
+    Example {
         planes: click_map::encode(&appearance(patch, rng), at),
         target: mask.pixels().map(|p| p.0[0] as f32 / 255.0).collect(),
-    })
+    }
 }
 
 /// Appearance augmentation: SSD's colour jitter, then with some probability
@@ -172,9 +200,12 @@ pub enum PretrainError {
     /// A tensor operation failed.
     #[error("pretraining: {0}")]
     Tensor(#[from] candle_core::Error),
+    /// A real frame could not be read.
+    #[error("real frames: {0}")]
+    Sequence(#[from] crate::sequence::SequenceError),
 }
 
-/// The network, its optimizer and the scene pool.
+/// The network, its optimizer and the example sources.
 pub struct Pretrainer {
     varmap: VarMap,
     net: SegNet,
@@ -183,25 +214,39 @@ pub struct Pretrainer {
     seed: u64,
     pool: Vec<ObjectScene>,
     next_scene: u64,
+    /// Real frames and the share of examples they give.
+    real: Option<(BoxedFrames, f64)>,
     rng: ChaCha8Rng,
 }
 
 impl Pretrainer {
-    /// A freshly initialised network; scenes and examples from `seed`.
-    pub fn new(device: &Device, seed: u64) -> Result<Self, PretrainError> {
-        let mut trainer = Self::unfilled(device, seed)?;
+    /// A freshly initialised network trained at learning rate `lr`; scenes
+    /// and examples from `seed`.
+    pub fn new(device: &Device, seed: u64, lr: f64) -> Result<Self, PretrainError> {
+        let mut trainer = Self::unfilled(device, seed, lr)?;
+        trainer.fill_pool();
+        Ok(trainer)
+    }
+
+    /// Starts from the weights at `path` with a fresh optimizer (fine-tuning
+    /// other weights, such as the shipped ones, which come without their
+    /// optimizer state); steps count from 0.
+    pub fn from_weights(path: &Path, device: &Device, seed: u64, lr: f64) -> Result<Self, PretrainError> {
+        let mut trainer = Self::unfilled(device, seed, lr)?;
+        let (tensors, _) = weights::load(path, device)?;
+        super::set_weights(&trainer.varmap, &tensors).map_err(|m| WeightsError::invalid(path, m))?;
         trainer.fill_pool();
         Ok(trainer)
     }
 
     /// A fresh network with an empty scene pool.
-    fn unfilled(device: &Device, seed: u64) -> Result<Self, PretrainError> {
+    fn unfilled(device: &Device, seed: u64, lr: f64) -> Result<Self, PretrainError> {
         let varmap = VarMap::new();
         let net = SegNet::new(VarBuilder::from_varmap(&varmap, DType::F32, device))?;
         let adam = Adam::new(
             &varmap,
             AdamParams {
-                lr: LEARNING_RATE,
+                lr,
                 ..Default::default()
             },
         )?;
@@ -213,14 +258,23 @@ impl Pretrainer {
             seed,
             pool: Vec::new(),
             next_scene: 0,
+            real: None,
             rng: ChaCha8Rng::seed_from_u64(seed),
         })
     }
 
+    /// Draws the share `share` of each batch from `frames` (real sequence
+    /// folders, box targets) instead of the renders.
+    pub fn with_real(mut self, mut frames: BoxedFrames, share: f64) -> Result<Self, PretrainError> {
+        frames.fill(&mut self.rng)?;
+        self.real = Some((frames, share.clamp(0.0, 1.0)));
+        Ok(self)
+    }
+
     /// Continues from the checkpoint at `path` (weights and optimizer state),
     /// with fresh scenes after the ones already seen.
-    pub fn resume(path: &Path, device: &Device, seed: u64) -> Result<Self, PretrainError> {
-        let mut trainer = Self::unfilled(device, seed)?;
+    pub fn resume(path: &Path, device: &Device, seed: u64, lr: f64) -> Result<Self, PretrainError> {
+        let mut trainer = Self::unfilled(device, seed, lr)?;
         let (tensors, info) = weights::load(path, device)?;
         let opt = optimizer_path(path);
         let (moments, opt_info) = weights::load(&opt, device)?;
@@ -270,12 +324,24 @@ impl Pretrainer {
             self.pool.remove(0);
             self.fill_pool();
         }
+        if let Some((frames, _)) = &mut self.real {
+            frames.refresh(&mut self.rng)?;
+        }
         let seeds: Vec<u64> = (0..batch).map(|_| self.rng.random()).collect();
-        let pool = &self.pool;
+        let (pool, real) = (&self.pool, self.real.as_ref());
         let examples: Vec<Example> = seeds
             .into_par_iter()
             .map(|s| {
                 let mut rng = ChaCha8Rng::seed_from_u64(s);
+                if let Some((frames, share)) = real {
+                    if let Some(e) = rng
+                        .random_bool(*share)
+                        .then(|| frames.example(&mut rng))
+                        .flatten()
+                    {
+                        return e;
+                    }
+                }
                 // Scenes without objects are rare; try others.
                 loop {
                     if let Some(e) = example(&pool[rng.random_range(0..pool.len())], &mut rng) {

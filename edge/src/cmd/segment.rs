@@ -35,6 +35,10 @@ pub struct Args {
     /// With `--seq`: click on every Nth target frame only.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     every: u64,
+    /// Windows each click looks at, each twice the last's side (the region
+    /// the network is surest of wins).
+    #[arg(long, default_value_t = clickbait_edge::segment::SCALES)]
+    scales: usize,
     /// Segmenter weights; the shipped models/segmenter.safetensors by default.
     #[arg(long)]
     weights: Option<PathBuf>,
@@ -87,7 +91,7 @@ fn median(mut values: Vec<f64>) -> f64 {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let device = detect::device(&args.device)?;
     let weights = args.weights.unwrap_or_else(|| PathBuf::from(DEFAULT_WEIGHTS));
-    let segmenter = load(&weights, &device)?;
+    let segmenter = load(&weights, &device)?.with_scales(args.scales);
     let summary = match (&args.seq, &args.image, args.click) {
         (Some(dir), _, _) => score_sequence(&segmenter, dir, args.every as usize, args.csv.as_deref())?,
         (None, Some(file), Some(click)) => one_click(&segmenter, file, click, args.out.as_deref())?,

@@ -302,14 +302,24 @@ impl RunArgs {
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         rounds::write_csv(&out.join("rounds.csv"), &outcome.runs)?;
         let model = out.join("model.safetensors");
+        // Say which round the weights are: the last, not the best, which a
+        // run that collapses late is far from.
+        let last = outcome.runs[0].last().copied();
+        let (round, frame) = last.map_or((0, 0), |r| (r.round, r.frame));
+        let p = outcome.runs[0].iter().rev().find_map(|r| r.p);
+        let which = format!(
+            "run 1's weights after its last round (round {round}, train frame {frame}, last test AP {})",
+            p.map_or("-".into(), |p| format!("{p:.3}"))
+        );
         let source = format!(
-            "clickbait-edge toot --strategy {} (run 1, seed {}) from {}",
+            "clickbait-edge toot --strategy {} (seed {}) from {}: {which}",
             outcome.summary.strategy.name(),
             self.seed,
             models.weights.display()
         );
         checkpoint::save(&outcome.first_model, &model, &source, false)
             .with_context(|| format!("saving {}", model.display()))?;
+        eprintln!("{}: {which}", model.display());
         Ok(())
     }
 }

@@ -124,11 +124,15 @@ pub fn set_weights(varmap: &VarMap, tensors: &HashMap<String, Tensor>) -> Result
 /// to 0.064 on every one (issue 6's note of session 11).
 pub const MASK_LOGIT: f32 = 2.0;
 
+/// Windows a click looks at by default ([`Segmenter::with_scales`]).
+pub const SCALES: usize = 1;
+
 /// The network with its weights, ready for clicks.
 pub struct Segmenter {
     net: SegNet,
     device: Device,
     info: WeightsInfo,
+    scales: usize,
 }
 
 impl Segmenter {
@@ -147,7 +151,21 @@ impl Segmenter {
 
     /// A segmenter around an already built network (as training evaluates it).
     pub fn new(net: SegNet, device: Device, info: WeightsInfo) -> Self {
-        Self { net, device, info }
+        Self {
+            net,
+            device,
+            info,
+            scales: SCALES,
+        }
+    }
+
+    /// Looks at `scales` windows per click at least (each twice the last's
+    /// side, while the frame allows) and keeps the region the network is
+    /// surest of among those the window does not cut; 1 keeps the first
+    /// uncut one. A window that cuts its region always grows.
+    pub fn with_scales(mut self, scales: usize) -> Self {
+        self.scales = scales.max(1);
+        self
     }
 
     /// What the weights file said about itself.
@@ -168,35 +186,59 @@ impl Segmenter {
             });
         }
         let mut window = Window::around(click, click_map::initial_side(frame, net::INPUT), frame);
-        let mut windows = 1;
+        let mut windows = 0;
+        // The most confident look whose region the window does not cut, or
+        // the last one when every region was cut.
+        let mut best: Option<Look> = None;
         loop {
-            let mask = self.mask(image, &window, click)?;
-            let region = postprocess::region_box(&mask, click);
-            match region
-                .filter(|r| window.cuts(r, frame))
-                .and_then(|_| window.grown(click, frame))
-            {
-                Some(bigger) => {
-                    window = bigger;
-                    windows += 1;
-                }
-                None => {
-                    return Ok(SegmentResult {
-                        bbox: postprocess::finish_box(region, click, frame),
-                        tight: postprocess::tight_box(region, click, frame),
-                        region,
-                        mask,
-                        windows,
-                        ms: start.elapsed().as_secs_f64() * 1e3,
-                    });
-                }
+            let look = self.look(image, &window, click)?;
+            windows += 1;
+            let cut = look.region.is_some_and(|r| window.cuts(&r, frame));
+            let bigger = window
+                .grown(click, frame)
+                .filter(|_| cut || windows < self.scales);
+            let surer = !cut && best.as_ref().is_none_or(|b| look.confidence > b.confidence);
+            if surer || (bigger.is_none() && best.is_none()) {
+                best = Some(look);
+            }
+            match bigger {
+                Some(b) => window = b,
+                None => break,
             }
         }
+        let Look { mask, region, .. } = best.expect("the loop keeps a look before it ends");
+        Ok(SegmentResult {
+            bbox: postprocess::finish_box(region, click, frame),
+            tight: postprocess::tight_box(region, click, frame),
+            region,
+            mask,
+            windows,
+            ms: start.elapsed().as_secs_f64() * 1e3,
+        })
+    }
+
+    /// The mask over `window`, the region it gives for the click and how
+    /// sure the network is of that region.
+    fn look(&self, image: &RgbImage, window: &Window, click: (f64, f64)) -> Result<Look, SegmentError> {
+        let (mask, probability) = self.mask(image, window, click)?;
+        let region = postprocess::region_box(&mask, click);
+        let confidence = region.map_or(0.0, |r| mean_inside(&mask, &probability, &r));
+        Ok(Look {
+            mask,
+            region,
+            confidence,
+        })
     }
 
     /// The network's mask over `window`, at the window's native resolution:
-    /// the logits bilinearly upsampled, then thresholded at [`MASK_LOGIT`].
-    fn mask(&self, image: &RgbImage, window: &Window, click: (f64, f64)) -> Result<WindowMask, SegmentError> {
+    /// the logits bilinearly upsampled, then thresholded at [`MASK_LOGIT`];
+    /// with the logits as probabilities, pixel by pixel.
+    fn mask(
+        &self,
+        image: &RgbImage,
+        window: &Window,
+        click: (f64, f64),
+    ) -> Result<(WindowMask, Vec<f32>), SegmentError> {
         let patch = click_map::crop_resized(image, window, net::INPUT);
         let planes = click_map::encode(&patch, window.to_input(click, net::INPUT));
         let x = Tensor::from_vec(
@@ -214,10 +256,43 @@ impl Segmenter {
             up.iter().map(|&l| if l > MASK_LOGIT { 255 } else { 0 }).collect(),
         )
         .expect("the plane is window-sized");
-        Ok(WindowMask {
+        let probability = up.iter().map(|&l| 1.0 / (1.0 + (-l).exp())).collect();
+        let mask = WindowMask {
             origin: (window.x, window.y),
             mask,
-        })
+        };
+        Ok((mask, probability))
+    }
+}
+
+/// One window's outcome.
+struct Look {
+    mask: WindowMask,
+    region: Option<BBox>,
+    /// Mean probability over the mask's pixels in the region's box.
+    confidence: f32,
+}
+
+/// Mean of `probability` (one value per pixel of `window`'s mask) over the
+/// mask's pixels inside `region` (frame coordinates).
+fn mean_inside(window: &WindowMask, probability: &[f32], region: &BBox) -> f32 {
+    let (ox, oy) = window.origin;
+    let w = window.mask.width();
+    let (x0, y0) = (region.x as u32 - ox, region.y as u32 - oy);
+    let (x1, y1) = (region.right() as u32 - ox, region.bottom() as u32 - oy);
+    let (mut sum, mut count) = (0.0, 0u32);
+    for y in y0..y1 {
+        for x in x0..x1 {
+            if window.mask.get_pixel(x, y).0[0] != 0 {
+                sum += probability[(y * w + x) as usize];
+                count += 1;
+            }
+        }
+    }
+    if count == 0 {
+        0.0
+    } else {
+        sum / count as f32
     }
 }
 
@@ -259,6 +334,9 @@ mod tests {
             r.bbox
         );
         assert!(r.windows >= 1 && r.ms > 0.0);
+        // Three scales on a 300 x 200 frame: 96, 192, then the whole frame.
+        let three = Segmenter::load(&path, &Device::Cpu).unwrap().with_scales(3);
+        assert_eq!(three.box_for_click(&image, (150.0, 100.0)).unwrap().windows, 3);
         assert!(matches!(
             seg.box_for_click(&image, (300.0, 10.0)),
             Err(SegmentError::OutsideFrame { .. })
@@ -268,6 +346,26 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names.len(), 1, "no temporary file left: {names:?}");
+    }
+
+    #[test]
+    fn confidence_is_the_mean_over_the_regions_mask_pixels() {
+        let mut mask = GrayImage::new(4, 3);
+        for (x, y) in [(1, 1), (2, 1), (3, 2)] {
+            mask.put_pixel(x, y, image::Luma([255]));
+        }
+        let window = WindowMask {
+            origin: (10, 20),
+            mask,
+        };
+        let probability: Vec<f32> = (0..12).map(|i| i as f32 / 10.0).collect();
+        // Pixels (1, 1) and (2, 1): 0.5 and 0.6; (3, 2) is outside the box.
+        let m = mean_inside(&window, &probability, &BBox::new(11.0, 21.0, 2.0, 1.0));
+        assert!((m - 0.55).abs() < 1e-6, "{m}");
+        assert_eq!(
+            mean_inside(&window, &probability, &BBox::new(10.0, 20.0, 1.0, 1.0)),
+            0.0
+        );
     }
 
     #[test]

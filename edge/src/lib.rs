@@ -13,7 +13,8 @@
 //! - [`toot`]: the ToOT benchmark (strategies, scripted user, runs, figures);
 //! - [`file_error`]: the error type of weights, checkpoints and datasets;
 //! - [`kernels`]: fast CPU ops (convolution, pooling, Adam) for candle;
-//! - [`resize`]: image scaling (bilinear, SIMD) for every resolution change.
+//! - [`resize`]: image scaling (bilinear, SIMD) for every resolution change;
+//! - [`stream`]: WebRTC video to viewers (VP8 track, overlays on a data channel).
 
 pub mod detect;
 pub mod engine;
@@ -25,6 +26,7 @@ pub mod resize;
 pub mod scenario;
 pub mod segment;
 pub mod sequence;
+pub mod stream;
 pub mod toot;
 pub mod track;
 pub mod train;

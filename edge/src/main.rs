@@ -20,6 +20,8 @@ enum Command {
     Ap(cmd::ap::Args),
     /// Median times of an online round, inference and tracking (`--json`).
     Bench(cmd::bench::Args),
+    /// VP8 encode time and capture -> decoded latency of the WebRTC stream on loopback (`--json`).
+    BenchStream(cmd::bench_stream::Args),
     /// Run the detector on every frame of a sequence folder into a detections CSV.
     Detect(cmd::detect::Args),
     /// Inspect a sequence folder: frames, size, target frames.
@@ -43,6 +45,7 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Ap(args) => cmd::ap::run(args),
         Command::Bench(args) => cmd::bench::run(args),
+        Command::BenchStream(args) => cmd::bench_stream::run(args),
         Command::Detect(args) => cmd::detect::run(args),
         Command::Inspect(args) => cmd::inspect::run(args),
         Command::Pretrain(args) => cmd::pretrain::run(args),

@@ -3,6 +3,7 @@
 pub mod ap;
 pub mod bench;
 mod bench_ops;
+pub mod bench_stream;
 pub mod detect;
 pub mod inspect;
 mod parse;

@@ -5,7 +5,7 @@
 
 use clickbait_edge::stream::{
     rtp_timestamp, Overlay, OverlayDetection, OverlayMessage, PixelBox, StreamConfig, StreamError, VideoHub,
-    Viewer, ViewerFrame,
+    Viewer, ViewerEvent, ViewerFrame,
 };
 use image::{Rgb, RgbImage};
 use std::collections::HashMap;
@@ -75,14 +75,13 @@ async fn watch(viewer: &mut Viewer, count: usize) -> Vec<u64> {
     let mut frames: Vec<ViewerFrame> = Vec::new();
     let mut matched = Vec::new();
     while matched.len() < count {
-        tokio::select! {
-            overlay = viewer.next_overlay() => {
-                let overlay = overlay.expect("the overlay channel stays open");
+        match viewer.next().await.expect("the track and the channel stay open") {
+            ViewerEvent::Overlay(overlay) => {
                 assert_eq!(overlay.rtp_timestamp, rtp_timestamp(overlay.frame_id, FPS));
                 assert_eq!(overlay.overlay.detections[0].bbox.x, overlay.frame_id as f32);
                 overlays.insert(overlay.rtp_timestamp, overlay);
             }
-            frame = viewer.next_frame() => frames.push(frame.expect("the track stays open")),
+            ViewerEvent::Frame(frame) => frames.push(frame),
         }
         frames.retain(|frame| {
             let Some(overlay) = overlays.get(&frame.rtp_timestamp) else {

@@ -5,7 +5,7 @@
 use anyhow::Context;
 use clickbait_edge::scenario::{Phase, Scenario, ScenarioName, ScenarioSpec, DEFAULT_SEED};
 use clickbait_edge::stream::vp8::{Encoder, EncoderConfig};
-use clickbait_edge::stream::{rtp_timestamp, Overlay, StreamConfig, VideoHub, Viewer};
+use clickbait_edge::stream::{rtp_timestamp, Overlay, StreamConfig, VideoHub, Viewer, ViewerEvent};
 use image::RgbImage;
 use serde_json::json;
 use std::collections::HashMap;
@@ -182,7 +182,10 @@ async fn stream_latency(
     let deadline = Duration::from_secs(args.frames / args.fps as u64 + 10);
     let last_rtp = rtp_timestamp(args.frames - 1, args.fps);
     let watched = tokio::time::timeout(deadline, async {
-        while let Some(frame) = viewer.next_frame().await {
+        while let Some(event) = viewer.next().await {
+            let ViewerEvent::Frame(frame) = event else {
+                continue;
+            };
             decoded += 1;
             let sent = published
                 .lock()

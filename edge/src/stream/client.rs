@@ -41,6 +41,15 @@ pub struct ViewerFrame {
     pub luma: Luma,
 }
 
+/// What a viewer receives.
+#[derive(Clone, Debug)]
+pub enum ViewerEvent {
+    /// A decoded video frame.
+    Frame(ViewerFrame),
+    /// An overlay from the data channel.
+    Overlay(OverlayMessage),
+}
+
 /// A Rust peer watching an edge's stream.
 pub struct Viewer {
     pc: Arc<dyn PeerConnection>,
@@ -115,14 +124,14 @@ impl Viewer {
             .map_err(StreamError::Sdp)
     }
 
-    /// The next decoded frame; `None` once the stream ended.
-    pub async fn next_frame(&mut self) -> Option<ViewerFrame> {
-        self.frames.recv().await
-    }
-
-    /// The next overlay message; `None` once the channel closed.
-    pub async fn next_overlay(&mut self) -> Option<OverlayMessage> {
-        self.overlays.recv().await
+    /// The next decoded frame or overlay message, whichever comes first;
+    /// `None` once both the track and the channel ended.
+    pub async fn next(&mut self) -> Option<ViewerEvent> {
+        tokio::select! {
+            Some(frame) = self.frames.recv() => Some(ViewerEvent::Frame(frame)),
+            Some(overlay) = self.overlays.recv() => Some(ViewerEvent::Overlay(overlay)),
+            else => None,
+        }
     }
 
     /// Leaves: closes the connection (the edge sees it close).

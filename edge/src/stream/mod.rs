@@ -51,7 +51,7 @@ mod peer;
 mod session;
 pub mod vp8;
 
-pub use client::{Viewer, ViewerFrame};
+pub use client::{Viewer, ViewerEvent, ViewerFrame};
 pub use hub::VideoHub;
 pub use overlay::{rtp_timestamp, Overlay, OverlayDetection, OverlayMessage, OverlayTracker, PixelBox};
 

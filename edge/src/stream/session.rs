@@ -104,7 +104,8 @@ struct Session {
 }
 
 impl Session {
-    /// Streams until the viewer leaves, the connection fails or the hub stops.
+    /// Streams until the viewer leaves (its connection disconnects, fails or
+    /// closes) or the hub stops.
     async fn run(mut self) {
         let connected = tokio::time::timeout(CONNECT_TIMEOUT, peer::connected(&mut self.events.state)).await;
         if matches!(connected, Ok(Ok(()))) {
@@ -160,7 +161,15 @@ impl Session {
                 }
                 changed = self.events.state.changed() => {
                     let state = *self.events.state.borrow();
-                    let gone = matches!(state, RTCPeerConnectionState::Failed | RTCPeerConnectionState::Closed);
+                    // Disconnected: the viewer stopped answering ICE consent
+                    // checks (it closed, or vanished) for 5 s; its slot is
+                    // given back, and a viewer that comes back offers again.
+                    let gone = matches!(
+                        state,
+                        RTCPeerConnectionState::Disconnected
+                            | RTCPeerConnectionState::Failed
+                            | RTCPeerConnectionState::Closed
+                    );
                     if changed.is_err() || gone {
                         return;
                     }

@@ -64,7 +64,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         threads: args.encoder_threads,
         keyframe_interval: 2 * args.fps,
     };
-    let (mut encode_ms, bytes) = time_encoder(&config, &frames)?;
+    let encode = time_encoder(&config, &frames)?;
     let stream = StreamConfig {
         bitrate_kbps: args.bitrate_kbps,
         encoder_threads: args.encoder_threads,
@@ -76,7 +76,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .build()
         .context("starting tokio")?;
     let (mut latency_ms, hub_stats, decoded) = runtime.block_on(stream_latency(stream, &args, &frames))?;
-    encode_ms.sort_by(f64::total_cmp);
     latency_ms.sort_by(f64::total_cmp);
     let report = json!({
         "width": width,
@@ -84,9 +83,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "fps": args.fps,
         "bitrate_kbps": args.bitrate_kbps,
         "encoder_threads": args.encoder_threads,
-        "encode_ms_median": percentile(&encode_ms, 0.5),
-        "encode_ms_p95": percentile(&encode_ms, 0.95),
-        "encoded_kbit_per_s": bytes as f64 * 8.0 / 1000.0 / encode_ms.len() as f64 * args.fps as f64,
+        "encode_ms_median": percentile(&encode.wall_ms, 0.5),
+        "encode_ms_p95": percentile(&encode.wall_ms, 0.95),
+        "encode_cpu_ms_median": percentile(&encode.cpu_ms, 0.5),
+        "encode_cpu_ms_p95": percentile(&encode.cpu_ms, 0.95),
+        "encoded_kbit_per_s": encode.bytes as f64 * 8.0 / 1000.0 / encode.wall_ms.len() as f64 * args.fps as f64,
         "frames_published": args.frames,
         "frames_decoded": decoded,
         "latency_frames": latency_ms.len(),
@@ -113,22 +114,55 @@ fn render(count: usize) -> anyhow::Result<Vec<Arc<RgbImage>>> {
     Ok((0..count).map(|i| Arc::new(scenario.render(i).image)).collect())
 }
 
+/// Per-frame encoder times in milliseconds: wall clock, and the CPU time of
+/// the encoding thread (what the encoder costs on a machine it shares).
+struct EncodeTimes {
+    wall_ms: Vec<f64>,
+    cpu_ms: Vec<f64>,
+    bytes: usize,
+}
+
 /// Encodes every frame twice over (the second pass is timed, so the rate
-/// control has settled): milliseconds per frame, RGB conversion included,
-/// and the bytes of the timed frames.
-fn time_encoder(config: &EncoderConfig, frames: &[Arc<RgbImage>]) -> anyhow::Result<(Vec<f64>, usize)> {
+/// control has settled), RGB conversion included.
+fn time_encoder(config: &EncoderConfig, frames: &[Arc<RgbImage>]) -> anyhow::Result<EncodeTimes> {
     let mut encoder = Encoder::new(config)?;
-    let mut times = Vec::with_capacity(frames.len());
-    let mut bytes = 0;
+    let mut times = EncodeTimes {
+        wall_ms: Vec::with_capacity(frames.len()),
+        cpu_ms: Vec::with_capacity(frames.len()),
+        bytes: 0,
+    };
     for (pts, frame) in frames.iter().chain(frames).enumerate() {
-        let start = Instant::now();
+        let (start, cpu_start) = (Instant::now(), thread_cpu_ms());
         let encoded = encoder.encode(frame, pts as i64, false)?;
         if pts >= frames.len() {
-            times.push(start.elapsed().as_secs_f64() * 1e3);
-            bytes += encoded.data.len();
+            times.wall_ms.push(start.elapsed().as_secs_f64() * 1e3);
+            if let (Some(end), Some(start)) = (thread_cpu_ms(), cpu_start) {
+                times.cpu_ms.push(end - start);
+            }
+            times.bytes += encoded.data.len();
         }
     }
-    Ok((times, bytes))
+    times.wall_ms.sort_by(f64::total_cmp);
+    times.cpu_ms.sort_by(f64::total_cmp);
+    Ok(times)
+}
+
+/// CPU time of the calling thread in milliseconds.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn thread_cpu_ms() -> Option<f64> {
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `t` is a valid timespec to write to.
+    let ok = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) } == 0;
+    ok.then(|| t.tv_sec as f64 * 1e3 + t.tv_nsec as f64 / 1e6)
+}
+
+/// Not measured elsewhere.
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn thread_cpu_ms() -> Option<f64> {
+    None
 }
 
 /// Streams `args.frames` frames at `args.fps` to one viewer; the latencies

@@ -29,7 +29,6 @@ pub(crate) fn vp8_codec() -> RTCRtpCodec {
     let feedback = |typ: &str, parameter: &str| RTCPFeedback {
         typ: typ.to_owned(),
         parameter: parameter.to_owned(),
-        ..Default::default()
     };
     RTCRtpCodec {
         mime_type: MIME_TYPE_VP8.to_owned(),
@@ -96,7 +95,6 @@ pub(crate) async fn build(
         RTCRtpCodecParameters {
             rtp_codec: vp8_codec(),
             payload_type: VP8_PAYLOAD_TYPE,
-            ..Default::default()
         },
         RtpCodecKind::Video,
     )?;

@@ -18,6 +18,12 @@
 //! - Overlays go with `try_send` on a data channel whose send buffer is
 //!   bounded: a message that does not fit is dropped and counted
 //!   ([`StreamStats::overlays_dropped`]) and never delays the video.
+//! - A viewer whose connection disconnects (no answer to ICE consent checks
+//!   for 5 s: it closed or vanished), fails or closes ends its task and
+//!   frees its slot among [`StreamConfig::max_viewers`]; the others go on.
+//!   A new viewer, or one that falls behind, gets a key frame at once; the
+//!   encoder also makes one every 2 s (the RTCP PLI/FIR of the default
+//!   interceptors does not reach the application in `webrtc` 0.21).
 //!
 //! # Frame identity
 //! Every frame has the id its source gave it. Its video packets carry the

@@ -17,7 +17,8 @@
 //! - [`toot`]: the ToOT benchmark (strategies, scripted user, runs, figures);
 //! - [`file_error`]: the error type of weights, checkpoints and datasets;
 //! - [`kernels`]: fast CPU ops (convolution, pooling, Adam) for candle;
-//! - [`resize`]: image scaling (bilinear, SIMD) for every resolution change.
+//! - [`resize`]: image scaling (bilinear, SIMD) for every resolution change;
+//! - [`stream`]: WebRTC video to viewers (VP8 track, overlays on a data channel).
 
 pub mod detect;
 pub mod engine;
@@ -32,6 +33,7 @@ pub mod segment;
 pub mod sequence;
 pub mod serve;
 pub mod source;
+pub mod stream;
 pub mod toot;
 pub mod track;
 pub mod train;

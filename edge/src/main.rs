@@ -22,6 +22,8 @@ enum Command {
     Bench(cmd::bench::Args),
     /// The live edge measured through its gRPC API: fps, rounds/s, click latency, memory (`--json`).
     BenchServe(cmd::bench_serve::Args),
+    /// VP8 encode time and capture -> decoded latency of the WebRTC stream on loopback (`--json`).
+    BenchStream(cmd::bench_stream::Args),
     /// Run the detector on every frame of a sequence folder into a detections CSV.
     Detect(cmd::detect::Args),
     /// Inspect a sequence folder: frames, size, target frames.
@@ -48,6 +50,7 @@ fn main() -> anyhow::Result<()> {
         Command::Ap(args) => cmd::ap::run(args),
         Command::Bench(args) => cmd::bench::run(args),
         Command::BenchServe(args) => cmd::bench_serve::run(args),
+        Command::BenchStream(args) => cmd::bench_stream::run(args),
         Command::Detect(args) => cmd::detect::run(args),
         Command::Inspect(args) => cmd::inspect::run(args),
         Command::Pretrain(args) => cmd::pretrain::run(args),

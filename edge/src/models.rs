@@ -127,7 +127,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let source = WeightsSource::find(Some(dir.path()), DETECTOR_FILE);
         assert_eq!(source, WeightsSource::File(dir.path().join(DETECTOR_FILE)));
-        let err = load_trainer(&source, &Device::Cpu, AdamParams::default(), 1).unwrap_err();
+        let Err(err) = load_trainer(&source, &Device::Cpu, AdamParams::default(), 1) else {
+            panic!("a folder without the weights loaded");
+        };
         assert!(err.to_string().contains(DETECTOR_FILE), "{err}");
     }
 }

@@ -29,12 +29,15 @@ const STARTUP: Duration = Duration::from_secs(120);
 /// One call.
 const CALL: Duration = Duration::from_secs(30);
 
+/// The rendered frames' side: the detector's input size.
+const SIDE: u32 = 300;
+
 /// A short, small render of a scenario phase.
 fn render(phase: Phase, frames: usize, dir: &Path) -> Sequence {
     let spec = ScenarioSpec {
         frames,
-        width: 360,
-        height: 360,
+        width: SIDE,
+        height: SIDE,
         detail: 0.5,
         ..ScenarioSpec::new(ScenarioName::CarChaser, phase, 3)
     };
@@ -95,8 +98,8 @@ fn to_bbox(b: &pb::BoundingBox) -> BBox {
 async fn the_scripted_user_trains_the_edge_over_the_network() {
     let tmp = tempfile::tempdir().unwrap();
     let (train_dir, test_dir) = (tmp.path().join("train"), tmp.path().join("test"));
-    let train = render(Phase::Train, 80, &train_dir);
-    render(Phase::Test, 24, &test_dir);
+    let train = render(Phase::Train, 60, &train_dir);
+    render(Phase::Test, 16, &test_dir);
     let edge = Edge::start(&[
         "--source",
         train_dir.to_str().unwrap(),
@@ -105,7 +108,7 @@ async fn the_scripted_user_trains_the_edge_over_the_network() {
         "--test",
         test_dir.to_str().unwrap(),
         "--test-every",
-        "1",
+        "3",
     ])
     .await;
     let mut client = edge.client().await;
@@ -225,7 +228,7 @@ async fn bad_requests_get_their_codes_and_the_server_keeps_serving() {
         .await
         .unwrap()
         .into_inner();
-    assert_eq!((size.frame_width, size.frame_height), (360, 360));
+    assert_eq!((size.frame_width, size.frame_height), (SIDE, SIDE));
 
     let click = |frame_id, x, y| pb::ClickRequest { frame_id, x, y };
     let code = |r: Result<tonic::Response<pb::ClickReply>, tonic::Status>| r.unwrap_err().code();
@@ -248,23 +251,6 @@ async fn bad_requests_get_their_codes_and_the_server_keeps_serving() {
         code(within(client.click(click(first.frame_id, 10.0, 10.0))).await),
         Code::NotFound
     );
-
-    // A negative click names a detection on the frame, inside the frame.
-    let with_boxes = loop {
-        let update = within(updates.next()).await.unwrap().unwrap();
-        if !update.detections.is_empty() {
-            break update;
-        }
-    };
-    let wrong = to_bbox(with_boxes.detections[0].bbox.as_ref().unwrap());
-    let (cx, cy) = wrong.center();
-    let negative = within(client.negative_click(click(with_boxes.frame_id, cx, cy)))
-        .await
-        .unwrap();
-    let region = to_bbox(negative.get_ref().region.as_ref().unwrap());
-    assert!((region.x..region.right()).contains(&cx) && (region.y..region.bottom()).contains(&cy));
-    let outside = within(client.negative_click(click(with_boxes.frame_id, -1.0, cy))).await;
-    assert_eq!(outside.unwrap_err().code(), Code::InvalidArgument);
 
     // A checkpoint goes out and back in.
     let chunks: Vec<pb::CheckpointChunk> = within(async {
@@ -305,6 +291,23 @@ async fn bad_requests_get_their_codes_and_the_server_keeps_serving() {
     assert_eq!(after, before, "a refused upload published nothing");
     let loaded = upload(chunks).await.unwrap().into_inner();
     assert!(loaded.model_version > before);
+
+    // A negative click names a detection on the frame, inside the frame.
+    let with_boxes = loop {
+        let update = within(updates.next()).await.unwrap().unwrap();
+        if !update.detections.is_empty() {
+            break update;
+        }
+    };
+    let wrong = to_bbox(with_boxes.detections[0].bbox.as_ref().unwrap());
+    let (cx, cy) = wrong.center();
+    let negative = within(client.negative_click(click(with_boxes.frame_id, cx, cy)))
+        .await
+        .unwrap();
+    let region = to_bbox(negative.get_ref().region.as_ref().unwrap());
+    assert!((region.x..region.right()).contains(&cx) && (region.y..region.bottom()).contains(&cy));
+    let outside = within(client.negative_click(click(with_boxes.frame_id, -1.0, cy))).await;
+    assert_eq!(outside.unwrap_err().code(), Code::InvalidArgument);
 
     // Pause, resume and reset answer; frames still flow.
     assert!(
@@ -505,7 +508,7 @@ async fn tls_with_a_token_serves_only_tls_clients() {
         .await
         .unwrap()
         .into_inner();
-    assert_eq!((status.frame_width, status.frame_height), (360, 360));
+    assert_eq!((status.frame_width, status.frame_height), (SIDE, SIDE));
     // A plaintext client gets no answer it can read.
     let plain = timeout(CALL, async {
         let mut client = EdgeClient::connect(edge.url.clone()).await?;

@@ -197,13 +197,14 @@ pub struct Started {
 /// service.
 pub fn start(options: &Options, shutdown: Shutdown) -> Result<Started, StartError> {
     use crate::models::{self, WeightsSource, DETECTOR_FILE, SEGMENTER_FILE};
+    // The source first: a bad one fails before the models load.
+    let source = crate::source::open(&options.source, options.fps)?;
     let device = candle_core::Device::Cpu;
     let adam = crate::train::AdamParams::default();
     let dir = options.models.as_deref();
     let detector = WeightsSource::find(dir, DETECTOR_FILE);
     let trainer = models::load_trainer(&detector, &device, adam, options.seed)?;
     let segmenter = models::load_segmenter(&WeightsSource::find(dir, SEGMENTER_FILE), &device)?;
-    let source = crate::source::open(&options.source, options.fps)?;
     let frame_size = source.size();
     let (model, shapes) = (trainer.config(), trainer.shapes());
     let start = crate::toot::StartingWeights::of(&trainer, adam)?;

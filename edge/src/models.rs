@@ -128,11 +128,7 @@ mod tests {
         let source = WeightsSource::find(Some(dir.path()), DETECTOR_FILE);
         assert_eq!(source, WeightsSource::File(dir.path().join(DETECTOR_FILE)));
         let Err(err) = load_trainer(&source, &Device::Cpu, AdamParams::default(), 1) else {
-<<<<<<< HEAD
-            panic!("loading a missing file succeeded");
-=======
             panic!("a folder without the weights loaded");
->>>>>>> serve
         };
         assert!(err.to_string().contains(DETECTOR_FILE), "{err}");
     }

@@ -121,7 +121,7 @@ pub fn set_weights(varmap: &VarMap, tensors: &HashMap<String, Tensor>) -> Result
 /// box IoU on the seed-1 train phases rose from 0.670 / 0.678 (car-chaser /
 /// person-finder, logit 0) to 0.704 / 0.694 (logit 2, the best of -1 to 3),
 /// and on the ten test phases of seeds 1-5, not used to choose it, by 0.009
-/// to 0.064 on every one (issue 6's note of session 11).
+/// to 0.064 on every one (measured 2026-12-14, docs/decisions/segmenter-mask.md).
 pub const MASK_LOGIT: f32 = 2.0;
 
 /// Windows a click looks at by default ([`Segmenter::with_scales`]).

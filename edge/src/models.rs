@@ -130,6 +130,6 @@ mod tests {
         let Err(err) = load_trainer(&source, &Device::Cpu, AdamParams::default(), 1) else {
             panic!("a folder without the weights loaded");
         };
-        assert!(err.to_string().contains(DETECTOR_FILE), "{err}");
+        assert!(err.to_string().contains(dir.path().to_str().unwrap()), "{err}");
     }
 }

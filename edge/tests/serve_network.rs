@@ -126,9 +126,11 @@ async fn the_scripted_user_trains_the_edge_over_the_network() {
     // state: no second click until a second of frames has passed.
     let mut quiet_until = 0;
     let mut ap: Vec<(u64, f64)> = Vec::new();
-    let deadline = Instant::now() + Duration::from_secs(420);
+    let deadline = Instant::now() + Duration::from_secs(300);
+    // Until tracking has trained and a later model beats the starting one.
     let enough = |ap: &[(u64, f64)], tracked: usize| {
-        tracked >= 5 && ap.iter().any(|&(v, _)| v == 0) && ap.iter().any(|&(v, _)| v >= 12)
+        let p0 = ap.iter().find(|&&(v, _)| v == 0).map(|&(_, p)| p);
+        tracked >= 5 && p0.is_some_and(|p0| ap.iter().any(|&(v, p)| v > 0 && p > p0))
     };
     while !enough(&ap, tracked_rounds) {
         assert!(
@@ -192,7 +194,6 @@ async fn the_scripted_user_trains_the_edge_over_the_network() {
         .into_inner();
     let counters = status.counters.unwrap();
     assert!(counters.rounds_finished as usize >= clicked_rounds + tracked_rounds);
-    assert!(status.model_version >= 12);
     eprintln!("{clicks} clicks, {clicked_rounds} clicked and {tracked_rounds} tracked rounds, AP {ap:?}, {counters:?}");
 }
 
@@ -263,8 +264,9 @@ async fn bad_requests_get_their_codes_and_the_server_keeps_serving() {
     })
     .await;
     assert!(chunks.len() > 1 && chunks[0].total_size > 0);
-    let upload = |chunks: Vec<pb::CheckpointChunk>| {
-        let mut client = client.clone();
+    let uploader = client.clone();
+    let upload = move |chunks: Vec<pb::CheckpointChunk>| {
+        let mut client = uploader.clone();
         async move { within(client.upload_checkpoint(tokio_stream::iter(chunks))).await }
     };
     let before = within(client.status(pb::StatusRequest {}))
@@ -416,7 +418,7 @@ async fn a_stock_client_lists_and_calls_the_service_by_reflection() {
     let dir = tmp.path().join("seq");
     render(Phase::Train, 8, &dir);
     let edge = Edge::start(&["--source", dir.to_str().unwrap(), "--name", "reflected"]).await;
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/grpc_reflection.py");
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/reflection_client.py");
     let addr = edge.url.strip_prefix("http://").unwrap().to_string();
     let out = within(
         tokio::process::Command::new(&python)

@@ -638,20 +638,13 @@ mod tests {
             image::Rgb([(x * 3 % 256) as u8, (y * 5 % 256) as u8, 90])
         });
         let region = BBox::new(10.0, 12.0, 30.0, 30.0);
-        let score_in_region = |trainer: &Trainer| -> Result<f64> {
-            let detections = trainer.snapshot()?.detect(&frame)?;
-            Ok(detections
-                .iter()
-                .filter(|d| d.bbox.iou(&region) >= 0.3)
-                .map(|d| d.score)
-                .fold(0.0, f64::max))
-        };
-        let before = score_in_region(&trainer)?;
-        for _ in 0..5 {
-            assert!(trainer.negative_round(&frame, region, None)?.is_finite());
-        }
-        let after = score_in_region(&trainer)?;
-        assert!(after < before, "the region's best score went {before} -> {after}");
+        // No object on the frame: without the forced negatives nothing
+        // would be mined and the loss would be 0.
+        let losses: Vec<f32> = (0..5)
+            .map(|_| trainer.negative_round(&frame, region, None))
+            .collect::<Result<_>>()?;
+        assert!(losses[0] > 0.0, "the region's priors count: {losses:?}");
+        assert!(losses[4] < losses[0], "they learn background: {losses:?}");
         assert_eq!(trainer.rounds(), 5);
         Ok(())
     }

@@ -246,8 +246,11 @@ async fn bad_requests_get_their_codes_and_the_server_keeps_serving() {
         code(within(client.click(click(newest + 1000, 10.0, 10.0))).await),
         Code::NotFound
     );
-    // The ring keeps half a second: 10 frames at 20 fps.
-    while within(updates.next()).await.unwrap().unwrap().frame_id < first.frame_id + 40 {}
+    // The ring keeps half a second of frames, 10 at 20 fps: after 15 more
+    // handled frames the first has left it.
+    for _ in 0..15 {
+        within(updates.next()).await.unwrap().unwrap();
+    }
     assert_eq!(
         code(within(client.click(click(first.frame_id, 10.0, 10.0))).await),
         Code::NotFound
@@ -447,6 +450,14 @@ async fn a_stock_client_lists_and_calls_the_service_by_reflection() {
 async fn tls_with_a_token_serves_only_tls_clients() {
     let tmp = tempfile::tempdir().unwrap();
     let (cert, key) = (tmp.path().join("cert.pem"), tmp.path().join("key.pem"));
+    let config = tmp.path().join("leaf.cnf");
+    std::fs::write(
+        &config,
+        "[req]\ndistinguished_name = dn\nx509_extensions = leaf\nprompt = no\n[dn]\nCN = localhost\n\
+         [leaf]\nbasicConstraints = critical,CA:FALSE\nsubjectAltName = DNS:localhost\n\
+         keyUsage = digitalSignature\nextendedKeyUsage = serverAuth\n",
+    )
+    .unwrap();
     let made = std::process::Command::new("openssl")
         .args([
             "req",
@@ -459,12 +470,8 @@ async fn tls_with_a_token_serves_only_tls_clients() {
             "-days",
             "1",
         ])
-        .args([
-            "-subj",
-            "/CN=localhost",
-            "-addext",
-            "subjectAltName=DNS:localhost",
-        ])
+        .arg("-config")
+        .arg(&config)
         .arg("-keyout")
         .arg(&key)
         .arg("-out")

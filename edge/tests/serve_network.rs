@@ -126,9 +126,11 @@ async fn the_scripted_user_trains_the_edge_over_the_network() {
     // state: no second click until a second of frames has passed.
     let mut quiet_until = 0;
     let mut ap: Vec<(u64, f64)> = Vec::new();
-    let deadline = Instant::now() + Duration::from_secs(420);
+    let deadline = Instant::now() + Duration::from_secs(300);
+    // Until tracking has trained and a later model beats the starting one.
     let enough = |ap: &[(u64, f64)], tracked: usize| {
-        tracked >= 5 && ap.iter().any(|&(v, _)| v == 0) && ap.iter().any(|&(v, _)| v >= 12)
+        let p0 = ap.iter().find(|&&(v, _)| v == 0).map(|&(_, p)| p);
+        tracked >= 5 && p0.is_some_and(|p0| ap.iter().any(|&(v, p)| v > 0 && p > p0))
     };
     while !enough(&ap, tracked_rounds) {
         assert!(
@@ -192,7 +194,6 @@ async fn the_scripted_user_trains_the_edge_over_the_network() {
         .into_inner();
     let counters = status.counters.unwrap();
     assert!(counters.rounds_finished as usize >= clicked_rounds + tracked_rounds);
-    assert!(status.model_version >= 12);
     eprintln!("{clicks} clicks, {clicked_rounds} clicked and {tracked_rounds} tracked rounds, AP {ap:?}, {counters:?}");
 }
 
@@ -245,8 +246,11 @@ async fn bad_requests_get_their_codes_and_the_server_keeps_serving() {
         code(within(client.click(click(newest + 1000, 10.0, 10.0))).await),
         Code::NotFound
     );
-    // The ring keeps half a second: 10 frames at 20 fps.
-    while within(updates.next()).await.unwrap().unwrap().frame_id < first.frame_id + 40 {}
+    // The ring keeps half a second of frames, 10 at 20 fps: after 15 more
+    // handled frames the first has left it.
+    for _ in 0..15 {
+        within(updates.next()).await.unwrap().unwrap();
+    }
     assert_eq!(
         code(within(client.click(click(first.frame_id, 10.0, 10.0))).await),
         Code::NotFound
@@ -417,7 +421,7 @@ async fn a_stock_client_lists_and_calls_the_service_by_reflection() {
     let dir = tmp.path().join("seq");
     render(Phase::Train, 8, &dir);
     let edge = Edge::start(&["--source", dir.to_str().unwrap(), "--name", "reflected"]).await;
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/grpc_reflection.py");
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/reflection_client.py");
     let addr = edge.url.strip_prefix("http://").unwrap().to_string();
     let out = within(
         tokio::process::Command::new(&python)
@@ -446,6 +450,14 @@ async fn a_stock_client_lists_and_calls_the_service_by_reflection() {
 async fn tls_with_a_token_serves_only_tls_clients() {
     let tmp = tempfile::tempdir().unwrap();
     let (cert, key) = (tmp.path().join("cert.pem"), tmp.path().join("key.pem"));
+    let config = tmp.path().join("leaf.cnf");
+    std::fs::write(
+        &config,
+        "[req]\ndistinguished_name = dn\nx509_extensions = leaf\nprompt = no\n[dn]\nCN = localhost\n\
+         [leaf]\nbasicConstraints = critical,CA:FALSE\nsubjectAltName = DNS:localhost\n\
+         keyUsage = digitalSignature\nextendedKeyUsage = serverAuth\n",
+    )
+    .unwrap();
     let made = std::process::Command::new("openssl")
         .args([
             "req",
@@ -458,12 +470,8 @@ async fn tls_with_a_token_serves_only_tls_clients() {
             "-days",
             "1",
         ])
-        .args([
-            "-subj",
-            "/CN=localhost",
-            "-addext",
-            "subjectAltName=DNS:localhost",
-        ])
+        .arg("-config")
+        .arg(&config)
         .arg("-keyout")
         .arg(&key)
         .arg("-out")

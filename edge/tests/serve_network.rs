@@ -398,11 +398,12 @@ fn without_a_token_only_loopback_is_served() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("loopback"), "{stderr}");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_clickbait-edge"))
-        .args(["serve", "--source", "rtsp://127.0.0.1:8554/cam"])
+        .args(["serve", "--source", "rtsp://127.0.0.1:1/cam"])
         .output()
         .unwrap();
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("RTSP"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("cannot reach the camera"), "{stderr}");
 }
 
 #[tokio::test]

@@ -64,11 +64,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         test: None,
         seed: 1,
     };
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .context("starting the async runtime")?;
+    let runtime = super::serve::network_runtime()?;
     let (trigger, shutdown) = Shutdown::pair();
     let started = serve::start(&options, shutdown).context("starting the edge")?;
     let measured = runtime.block_on(async {

@@ -80,12 +80,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         test: args.test.map(|dir| (dir, test_every)),
         seed: args.seed,
     };
-    // The network needs little: CPU work runs on the pipeline's threads.
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .context("starting the async runtime")?;
+    let runtime = network_runtime()?;
     let (trigger, shutdown) = Shutdown::pair();
     eprintln!("serve: loading models and opening {}", options.source);
     let started = serve::start(&options, shutdown).context("starting the edge")?;
@@ -114,4 +109,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     drop(started);
     Ok(())
+}
+
+/// The async runtime of the edge's network side: one worker is enough,
+/// since the CPU work runs on the pipeline's own threads.
+pub(crate) fn network_runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .context("starting the async runtime")
 }

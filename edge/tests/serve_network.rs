@@ -8,7 +8,9 @@
 //! - bad input gets its status code and the server keeps serving, negative
 //!   clicks name a detection;
 //! - checkpoints go out and back in, and bad uploads change nothing;
-//! - a token guards every call.
+//! - a token guards every call;
+//! - a WebRTC viewer signalled through `Offer` decodes the frames and gets
+//!   their overlays under the frame ids `Subscribe` reports.
 
 use clickbait_edge::geometry::BBox;
 use clickbait_edge::scenario::{Phase, Scenario, ScenarioName, ScenarioSpec};
@@ -372,6 +374,8 @@ async fn a_token_guards_every_call() {
     );
     let subscribed = within(wrong.subscribe(pb::SubscribeRequest {})).await;
     assert_eq!(subscribed.unwrap_err().code(), Code::Unauthenticated);
+    let offered = within(wrong.offer(pb::OfferRequest { sdp: String::new() })).await;
+    assert_eq!(offered.unwrap_err().code(), Code::Unauthenticated);
     let status = within(with("Bearer s3cret").status(pb::StatusRequest {}))
         .await
         .unwrap()
@@ -515,4 +519,100 @@ async fn tls_with_a_token_serves_only_tls_clients() {
     .await
     .expect("an answer in time");
     assert!(plain.is_err(), "a plaintext call succeeded on a TLS server");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_webrtc_viewer_gets_the_subscribed_frames_with_their_overlays() {
+    use clickbait_edge::stream::{rtp_timestamp, OverlayMessage, Viewer, ViewerEvent, ViewerFrame};
+    use std::collections::HashMap;
+    const FPS: u32 = 10;
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("seq");
+    render(Phase::Train, 20, &dir);
+    let edge = Edge::start(&["--source", dir.to_str().unwrap(), "--fps", &FPS.to_string()]).await;
+    let mut client = edge.client().await;
+
+    // Per frame id the subscriber saw: how many detections a viewer draws.
+    let mut updates = within(client.subscribe(pb::SubscribeRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    let (seen_tx, mut seen) = tokio::sync::mpsc::unbounded_channel();
+    tokio::spawn(async move {
+        while let Some(Ok(update)) = updates.next().await {
+            let shown = update
+                .detections
+                .iter()
+                .filter(|d| d.score >= clickbait_edge::serve::pipeline::DISPLAY_SCORE)
+                .count();
+            if seen_tx.send((update.frame_id, shown)).is_err() {
+                break;
+            }
+        }
+    });
+
+    let refused = within(client.offer(pb::OfferRequest {
+        sdp: "not a session description".into(),
+    }))
+    .await;
+    assert_eq!(refused.unwrap_err().code(), Code::InvalidArgument);
+
+    let (mut viewer, offer) = within(Viewer::offer("127.0.0.1:0".parse().unwrap()))
+        .await
+        .unwrap();
+    let answer = within(client.offer(pb::OfferRequest { sdp: offer }))
+        .await
+        .unwrap()
+        .into_inner()
+        .sdp;
+    within(viewer.accept(answer)).await.unwrap();
+
+    // Decoded frames matched to their overlays by the RTP timestamp.
+    let (mut overlays, mut frames) = (HashMap::<u32, OverlayMessage>::new(), Vec::<ViewerFrame>::new());
+    let mut matched: Vec<OverlayMessage> = Vec::new();
+    while matched.len() < 5 {
+        match within(viewer.next()).await.expect("the viewer stays connected") {
+            ViewerEvent::Overlay(overlay) => {
+                assert_eq!(overlay.rtp_timestamp, rtp_timestamp(overlay.frame_id, FPS));
+                overlays.insert(overlay.rtp_timestamp, overlay);
+            }
+            ViewerEvent::Frame(frame) => frames.push(frame),
+        }
+        frames.retain(|frame| match overlays.remove(&frame.rtp_timestamp) {
+            Some(overlay) => {
+                assert_eq!((frame.luma.width, frame.luma.height), (360, 360));
+                matched.push(overlay);
+                false
+            }
+            None => true,
+        });
+    }
+
+    let newest = matched.iter().map(|o| o.frame_id).max().unwrap();
+    let mut subscribed = HashMap::new();
+    while !subscribed.contains_key(&newest) {
+        let (frame_id, shown) = within(seen.recv()).await.expect("the update stream stays open");
+        subscribed.insert(frame_id, shown);
+    }
+    for overlay in &matched {
+        let shown = subscribed
+            .get(&overlay.frame_id)
+            .unwrap_or_else(|| panic!("frame {} never reached the subscriber", overlay.frame_id));
+        assert_eq!(
+            overlay.overlay.detections.len(),
+            *shown,
+            "frame {}",
+            overlay.frame_id
+        );
+        assert_eq!(overlay.overlay.tracker.as_ref().unwrap().state, "waiting");
+    }
+
+    let status = within(client.status(pb::StatusRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    let video = status.video.unwrap();
+    assert_eq!(video.viewers, 1);
+    assert!(video.frames_encoded >= 5, "{video:?}");
+    within(viewer.close()).await.unwrap();
 }

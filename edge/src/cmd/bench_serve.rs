@@ -63,6 +63,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ring_seconds: 3.0,
         test: None,
         seed: 1,
+        // No WebRTC viewer here: the hub encodes nothing unwatched.
+        max_viewers: 1,
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)

@@ -1,5 +1,6 @@
 //! `clickbait-edge serve [--listen ADDR] [--source SPEC] [--fps F] [--token T]
-//! [--name NAME]`: the live edge server (gRPC, `clickbait.v1.Edge`), until
+//! [--name NAME] [--max-viewers N]`: the live edge server (gRPC,
+//! `clickbait.v1.Edge`, with WebRTC video signalled through its `Offer`), until
 //! Ctrl-C. Prints `listening on ADDR` on stdout once it accepts calls.
 
 use anyhow::Context;
@@ -56,6 +57,9 @@ pub struct Args {
     /// Seed of the rounds' augmentation.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// WebRTC viewers served at once; more offers are refused.
+    #[arg(long, default_value_t = 4)]
+    max_viewers: usize,
 }
 
 /// Runs the server until Ctrl-C.
@@ -79,6 +83,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ring_seconds: args.ring_seconds,
         test: args.test.map(|dir| (dir, test_every)),
         seed: args.seed,
+        max_viewers: args.max_viewers,
     };
     // The network needs little: CPU work runs on the pipeline's threads.
     let runtime = tokio::runtime::Builder::new_multi_thread()

@@ -6,6 +6,7 @@ use crate::engine::background::TrainingError;
 use crate::engine::live::ClickError;
 use crate::engine::EngineError;
 use crate::segment::SegmentError;
+use crate::stream::StreamError;
 use tonic::{Code, Status};
 
 /// Why a request failed.
@@ -23,6 +24,9 @@ pub enum ServeError {
     /// An uploaded checkpoint was refused.
     #[error("checkpoint: {0}")]
     Checkpoint(#[from] TransferError),
+    /// A WebRTC viewer could not be connected.
+    #[error("video: {0}")]
+    Stream(#[from] StreamError),
     /// The request is malformed.
     #[error("{0}")]
     InvalidArgument(String),
@@ -51,6 +55,16 @@ impl From<ServeError> for Status {
             }
             ServeError::Checkpoint(TransferError::Serialise(_)) => Code::Internal,
             ServeError::Checkpoint(_) | ServeError::InvalidArgument(_) => Code::InvalidArgument,
+            ServeError::Stream(StreamError::TooManyViewers(_)) => Code::ResourceExhausted,
+            ServeError::Stream(StreamError::Sdp(_)) => Code::InvalidArgument,
+            ServeError::Stream(StreamError::Timeout(_)) => Code::DeadlineExceeded,
+            ServeError::Stream(StreamError::Closed) => Code::Unavailable,
+            ServeError::Stream(
+                StreamError::InvalidConfig(_)
+                | StreamError::Codec(_)
+                | StreamError::Thread(_)
+                | StreamError::WebRtc(_),
+            ) => Code::Internal,
         };
         Status::new(code, e.to_string())
     }

@@ -161,6 +161,8 @@ pub struct Options {
     pub test: Option<(std::path::PathBuf, std::time::Duration)>,
     /// Seed of the rounds' augmentation.
     pub seed: u64,
+    /// WebRTC viewers served at once.
+    pub max_viewers: usize,
 }
 
 /// Why the server could not start.
@@ -181,6 +183,9 @@ pub enum StartError {
     /// A thread could not be started.
     #[error("starting a thread: {0}")]
     Thread(#[from] std::io::Error),
+    /// The WebRTC stream could not be set up.
+    #[error("video stream: {0}")]
+    Stream(#[from] crate::stream::StreamError),
 }
 
 /// A started edge: its shared state and the evaluator, if any. Dropping it
@@ -224,11 +229,17 @@ pub fn start(options: &Options, shutdown: Shutdown) -> Result<Started, StartErro
         on_round,
     )?;
     let ring = (options.ring_seconds * options.fps).ceil().max(1.0) as usize;
+    let video = crate::stream::VideoHub::new(crate::stream::StreamConfig {
+        max_viewers: options.max_viewers,
+        // The RTP clock counts whole frames per second.
+        ..crate::stream::StreamConfig::new(frame_size.0, frame_size.1, options.fps.round().max(1.0) as u32)
+    })?;
     let pipeline = Pipeline::start(pipeline::Parts {
         source,
         segmenter,
         runner,
         ring,
+        video,
     })?;
     let evaluator = match &options.test {
         Some((dir, period)) => {

@@ -4,13 +4,17 @@
 //! capture --[1 frame, drop oldest]--> detector (latest published weights)
 //!   --[a few frames, drop oldest; clicks: bounded, refused when full]-->
 //!   engine (segmenter, tracker, ring) --broadcast of Arc<Update>--> subscribers
+//!                 |             \--frame + overlay--> VideoHub (WebRTC viewers)
 //!                 \--rounds--> training worker (own pool) --weights--> detector
 //! ```
 //!
 //! Each stage is a std thread; none runs on the async executor. Every queue
 //! is bounded and every drop is counted ([`PipelineCounters`]); a
 //! subscriber that falls behind the broadcast skips the oldest updates
-//! (counted by the service as `lagged`).
+//! (counted by the service as `lagged`). The engine thread hands each frame
+//! to the [`VideoHub`] where it sends its update, so a WebRTC viewer and a
+//! subscriber see the same frame under the same id; the hub never blocks
+//! (its queue drops the oldest frame and counts it).
 
 use super::inbox::{Inbox, Item, Refused};
 use crate::detect::ScoredBox;
@@ -21,6 +25,7 @@ use crate::engine::{Counters, Engine, State};
 use crate::geometry::BBox;
 use crate::segment::Segmenter;
 use crate::source::{Frame, FrameSource};
+use crate::stream::{Overlay, OverlayDetection, OverlayTracker, PixelBox, VideoHub};
 use crate::track::{MedianFlow, TrackFailure};
 use crate::train::Published;
 use std::convert::Infallible;
@@ -32,6 +37,9 @@ use tokio::sync::{broadcast, oneshot, watch};
 
 /// Detections kept per frame (best first): what a viewer draws.
 pub const MAX_DETECTIONS: usize = 20;
+/// Detections scored below this are left out of the video overlay (the
+/// gRPC updates keep them all).
+pub const DISPLAY_SCORE: f64 = 0.3;
 
 /// Detected frames queued for the engine before the oldest is dropped.
 const ENGINE_FRAMES: usize = 4;
@@ -126,6 +134,7 @@ pub struct Pipeline {
     updates: broadcast::Sender<Arc<Update>>,
     snapshot: watch::Receiver<Snapshot>,
     counters: Arc<PipelineCounters>,
+    video: VideoHub,
     threads: Vec<JoinHandle<()>>,
 }
 
@@ -139,6 +148,8 @@ pub struct Parts {
     pub runner: Background,
     /// Frames kept for clicks on past frames.
     pub ring: usize,
+    /// The WebRTC stream every frame goes to with its overlay.
+    pub video: VideoHub,
 }
 
 fn spawn(name: &str, f: impl FnOnce() + Send + 'static) -> std::io::Result<JoinHandle<()>> {
@@ -153,6 +164,7 @@ impl Pipeline {
             segmenter,
             runner,
             ring,
+            video,
         } = parts;
         let stop = Arc::new(AtomicBool::new(false));
         let counters = Arc::new(PipelineCounters::default());
@@ -206,11 +218,14 @@ impl Pipeline {
         let engine = Engine::new(segmenter, Some(MedianFlow::new(Default::default())), runner);
         let mut live = LiveEngine::new(engine, ring);
         let (input, sender, count) = (to_engine.clone(), updates.clone(), counters.clone());
+        let hub = video.clone();
         threads.push(spawn("engine", move || {
             while let Some(item) = input.pop() {
                 match item {
                     Item::Frame(Detected { seen, version }) => {
                         let update = step(&mut live, seen, version, &count);
+                        let frame = &update.seen.frame;
+                        hub.publish(frame.id, frame.timestamp, frame.image.clone(), overlay(&update));
                         // No subscriber is not an error.
                         let _ = sender.send(Arc::new(update));
                     }
@@ -247,8 +262,14 @@ impl Pipeline {
             updates,
             snapshot,
             counters,
+            video,
             threads,
         })
+    }
+
+    /// The WebRTC stream of the frames.
+    pub fn video(&self) -> &VideoHub {
+        &self.video
     }
 
     /// Asks the engine thread to do `command`.
@@ -325,5 +346,40 @@ fn step(
         state: live.engine().state(),
         trained: step.trained(),
         engine: live.engine().counters(),
+    }
+}
+
+/// What a viewer draws on the update's frame: the detections scored at
+/// least [`DISPLAY_SCORE`], the tracker's box and the engine's state.
+fn overlay(update: &Update) -> Overlay {
+    let pixels = |b: BBox| PixelBox {
+        x: b.x as f32,
+        y: b.y as f32,
+        w: b.w as f32,
+        h: b.h as f32,
+    };
+    let state = match update.state {
+        State::Waiting => "waiting",
+        State::Tracking => "tracking",
+    };
+    Overlay {
+        detections: update
+            .seen
+            .detections
+            .iter()
+            .filter(|d| d.score >= DISPLAY_SCORE)
+            .map(|d| OverlayDetection {
+                bbox: pixels(d.bbox),
+                score: d.score as f32,
+            })
+            .collect(),
+        tracker: Some(OverlayTracker {
+            state: state.into(),
+            bbox: update
+                .tracker
+                .as_ref()
+                .and_then(|t| t.as_ref().ok())
+                .map(|&b| pixels(b)),
+        }),
     }
 }

@@ -114,6 +114,7 @@ impl Edge for EdgeService {
             newest_frame_id: newest,
             oldest_frame_id: oldest,
             source: s.source.clone(),
+            video: Some(video_stats(&s.pipeline.video().stats())),
         }))
     }
 
@@ -347,6 +348,18 @@ impl Edge for EdgeService {
             })
         })
     }
+
+    async fn offer(&self, request: Request<pb::OfferRequest>) -> Result<Response<pb::OfferReply>, Status> {
+        let offer = request.into_inner().sdp;
+        let answer = self
+            .state
+            .pipeline
+            .video()
+            .connect(offer)
+            .await
+            .map_err(ServeError::from)?;
+        Ok(Response::new(pb::OfferReply { sdp: answer }))
+    }
 }
 
 impl EdgeService {
@@ -459,6 +472,14 @@ fn counters(state: &EdgeState, engine: &crate::engine::Counters) -> pb::Counters
         frames_dropped_engine: dropped_engine,
         lagged: state.lagged.load(Ordering::Relaxed),
         tracker_failures: p.counters().tracker_failures.load(Ordering::Relaxed),
+    }
+}
+
+fn video_stats(stats: &crate::stream::StreamStats) -> pb::VideoStats {
+    pb::VideoStats {
+        viewers: stats.viewers as u32,
+        frames_encoded: stats.frames_encoded,
+        frames_dropped: stats.frames_dropped,
     }
 }
 

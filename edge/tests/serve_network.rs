@@ -279,8 +279,9 @@ async fn bad_requests_get_their_codes_and_the_server_keeps_serving() {
     })
     .await;
     assert!(chunks.len() > 1 && chunks[0].total_size > 0);
-    let upload = |chunks: Vec<pb::CheckpointChunk>| {
-        let mut client = client.clone();
+    let uploader = client.clone();
+    let upload = move |chunks: Vec<pb::CheckpointChunk>| {
+        let mut client = uploader.clone();
         async move { within(client.upload_checkpoint(tokio_stream::iter(chunks))).await }
     };
     let before = within(client.status(pb::StatusRequest {}))

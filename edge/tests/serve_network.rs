@@ -593,7 +593,7 @@ async fn a_webrtc_viewer_gets_the_subscribed_frames_with_their_overlays() {
         }
         frames.retain(|frame| match overlays.remove(&frame.rtp_timestamp) {
             Some(overlay) => {
-                assert_eq!((frame.luma.width, frame.luma.height), (360, 360));
+                assert_eq!((frame.luma.width, frame.luma.height), (SIDE, SIDE));
                 matched.push(overlay);
                 false
             }

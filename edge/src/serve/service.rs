@@ -134,9 +134,7 @@ impl Edge for EdgeService {
 
     async fn click(&self, request: Request<pb::ClickRequest>) -> Result<Response<pb::ClickReply>, Status> {
         let pb::ClickRequest { frame_id, x, y } = request.into_inner();
-        if !(x.is_finite() && y.is_finite()) {
-            return Err(ServeError::InvalidArgument(format!("click ({x}, {y}) is not a point")).into());
-        }
+        check_point(x, y)?;
         let (reply, answer) = oneshot::channel();
         self.state
             .pipeline
@@ -172,6 +170,7 @@ impl Edge for EdgeService {
         request: Request<pb::ClickRequest>,
     ) -> Result<Response<pb::NegativeClickReply>, Status> {
         let pb::ClickRequest { frame_id, x, y } = request.into_inner();
+        check_point(x, y)?;
         let (reply, answer) = oneshot::channel();
         self.state
             .pipeline
@@ -427,6 +426,18 @@ where
     });
     let stream: Stream<U> = Box::pin(ReceiverStream::new(rx));
     Ok(Response::new(stream))
+}
+
+/// A click, positive or negative, must be a point: NaN or infinite
+/// coordinates are refused before they reach the engine.
+fn check_point(x: f64, y: f64) -> Result<(), ServeError> {
+    if x.is_finite() && y.is_finite() {
+        Ok(())
+    } else {
+        Err(ServeError::InvalidArgument(format!(
+            "click ({x}, {y}) is not a point"
+        )))
+    }
 }
 
 fn micros(t: std::time::SystemTime) -> u64 {

@@ -6,7 +6,9 @@
 //!   the frame ids it receives: rounds happen, tracking trains without
 //!   clicks, and the published model's AP on the test phase rises;
 //! - bad input gets its status code and the server keeps serving, negative
-//!   clicks name a detection;
+//!   clicks name a detection (and send their training event);
+//! - training events bring the clicked and the tracked frames as JPEG, tied
+//!   to their click's number;
 //! - checkpoints go out and back in, and bad uploads change nothing;
 //! - a token guards every call;
 //! - a WebRTC viewer signalled through `Offer` decodes the frames and gets
@@ -299,7 +301,12 @@ async fn bad_requests_get_their_codes_and_the_server_keeps_serving() {
     let loaded = upload(chunks).await.unwrap().into_inner();
     assert!(loaded.model_version > before);
 
-    // A negative click names a detection on the frame, inside the frame.
+    // A negative click names a detection on the frame, inside the frame,
+    // and its frame goes out as a training event.
+    let mut events = within(client.training_events(pb::TrainingEventsRequest { quality: 60 }))
+        .await
+        .unwrap()
+        .into_inner();
     let with_boxes = loop {
         let update = within(updates.next()).await.unwrap().unwrap();
         if !update.detections.is_empty() {
@@ -313,6 +320,15 @@ async fn bad_requests_get_their_codes_and_the_server_keeps_serving() {
         .unwrap();
     let region = to_bbox(negative.get_ref().region.as_ref().unwrap());
     assert!((region.x..region.right()).contains(&cx) && (region.y..region.bottom()).contains(&cy));
+    assert_eq!(negative.get_ref().click, 1, "the first negative click");
+    let event = loop {
+        let event = within(events.next()).await.unwrap().unwrap();
+        if event.kind == pb::TrainingEventKind::Negative as i32 {
+            break event;
+        }
+    };
+    assert_eq!((event.frame_id, event.click), (with_boxes.frame_id, 1));
+    assert_eq!(to_bbox(event.bbox.as_ref().unwrap()), region);
     let outside = within(client.negative_click(click(with_boxes.frame_id, -1.0, cy))).await;
     assert_eq!(outside.unwrap_err().code(), Code::InvalidArgument);
 
@@ -628,4 +644,78 @@ async fn a_webrtc_viewer_gets_the_subscribed_frames_with_their_overlays() {
     assert_eq!(video.viewers, 1);
     assert!(video.frames_encoded >= 5, "{video:?}");
     within(viewer.close()).await.unwrap();
+}
+
+#[tokio::test]
+async fn training_events_bring_the_clicked_and_tracked_frames_as_jpeg() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("seq");
+    let seq = render(Phase::Train, 40, &dir);
+    let edge = Edge::start(&["--source", dir.to_str().unwrap(), "--fps", "10"]).await;
+    let mut client = edge.client().await;
+    let bad = within(client.training_events(pb::TrainingEventsRequest { quality: 101 })).await;
+    assert_eq!(bad.unwrap_err().code(), Code::InvalidArgument);
+    let mut events = within(client.training_events(pb::TrainingEventsRequest { quality: 0 }))
+        .await
+        .unwrap()
+        .into_inner();
+    let mut updates = within(client.subscribe(pb::SubscribeRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+
+    // (number, frame id, box) of every click the edge took.
+    let mut clicked: Vec<(u64, u64, BBox)> = Vec::new();
+    let (mut click_events, mut track_events) = (0, 0);
+    // Updates on their way when a click lands still show the old state.
+    let mut quiet_until = 0;
+    let deadline = Instant::now() + Duration::from_secs(240);
+    while click_events == 0 || track_events == 0 {
+        assert!(
+            Instant::now() < deadline,
+            "no click and track events in time: {} clicks, {click_events} click and {track_events} track events",
+            clicked.len()
+        );
+        tokio::select! {
+            update = updates.next() => {
+                let update = update.expect("the update stream ended").unwrap();
+                let waiting = update.state == pb::EngineState::Waiting as i32;
+                let truth = seq.truth((update.frame_id % seq.len() as u64) as usize);
+                if let (true, Some(target)) = (waiting && update.frame_id > quiet_until, truth) {
+                    let (x, y) = target.center();
+                    let request = pb::ClickRequest { frame_id: update.frame_id, x, y };
+                    match within(client.click(request)).await {
+                        Ok(reply) => {
+                            let reply = reply.into_inner();
+                            clicked.push((reply.click, update.frame_id, to_bbox(reply.bbox.as_ref().unwrap())));
+                            assert_eq!(reply.click, clicked.len() as u64, "clicks are numbered 1, 2, ...");
+                            quiet_until = update.frame_id + 10;
+                        }
+                        // The frame may have left the ring meanwhile.
+                        Err(status) => assert_eq!(status.code(), Code::NotFound, "{status}"),
+                    }
+                }
+            }
+            event = events.next() => {
+                let event = event.expect("the event stream ended").unwrap();
+                let frame = image::load_from_memory(&event.jpeg).expect("a decodable JPEG");
+                assert_eq!((frame.width(), frame.height()), (SIDE, SIDE));
+                assert_eq!((event.width, event.height), (SIDE, SIDE));
+                let &(_, click_frame, click_box) = clicked
+                    .iter()
+                    .find(|c| c.0 == event.click)
+                    .unwrap_or_else(|| panic!("event of click {}, not made", event.click));
+                let bbox = to_bbox(event.bbox.as_ref().unwrap());
+                if event.kind == pb::TrainingEventKind::Click as i32 {
+                    assert_eq!((event.frame_id, bbox), (click_frame, click_box));
+                    click_events += 1;
+                } else {
+                    assert_eq!(event.kind, pb::TrainingEventKind::Track as i32);
+                    assert!(event.frame_id > click_frame, "a tracked frame after its click");
+                    assert!(bbox.w > 0.0 && bbox.h > 0.0);
+                    track_events += 1;
+                }
+            }
+        }
+    }
 }

@@ -15,13 +15,18 @@
 //! to the [`VideoHub`] where it sends its update, so a WebRTC viewer and a
 //! subscriber see the same frame under the same id; the hub never blocks
 //! (its queue drops the oldest frame and counts it).
+//!
+//! Each frame that enters training goes out as a [`TrainingEvent`] on a
+//! broadcast of its own (the frame shared, not copied): the JPEG a journal
+//! keeps is encoded by the stream that asks for it, never on the engine
+//! thread.
 
 use super::inbox::{Inbox, Item, Refused};
 use crate::detect::ScoredBox;
 use crate::engine::background::{Background, TrainingHandle};
 use crate::engine::live::{ClickError, Clicked, LiveEngine};
 use crate::engine::ring::Seen;
-use crate::engine::{Counters, Engine, State};
+use crate::engine::{Counters, Engine, RoundOutcome, State};
 use crate::geometry::BBox;
 use crate::segment::Segmenter;
 use crate::source::{Frame, FrameSource};
@@ -47,6 +52,9 @@ const ENGINE_FRAMES: usize = 4;
 const ENGINE_COMMANDS: usize = 16;
 /// Updates a subscriber may fall behind before it skips the oldest.
 pub const BROADCAST_UPDATES: usize = 16;
+/// Training events a stream may fall behind before it skips the oldest
+/// (each holds its frame).
+pub const BROADCAST_EVENTS: usize = 16;
 
 /// One frame as the engine handled it: what a subscriber receives.
 #[derive(Clone, Debug)]
@@ -61,8 +69,36 @@ pub struct Update {
     pub state: State,
     /// Whether the frame started a round.
     pub trained: bool,
+    /// The frame's training event.
+    pub round: RoundOutcome,
     /// The engine's totals after the frame.
     pub engine: Counters,
+}
+
+/// Why a frame entered training.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EventKind {
+    /// A click's frame, with the segmenter's box.
+    Click,
+    /// A frame the tracker followed the clicked target on.
+    Track,
+    /// A negative click's frame, with the region trained as background.
+    Negative,
+}
+
+/// A frame that entered training (a click's round started or waiting, a
+/// tracked frame's round started, a negative click's round).
+#[derive(Clone, Debug)]
+pub struct TrainingEvent {
+    /// The frame.
+    pub frame: Frame,
+    /// Why it trained.
+    pub kind: EventKind,
+    /// The target's box, or the negative region.
+    pub bbox: BBox,
+    /// The number of the click it descends from: clicks and negative
+    /// clicks are each numbered from 1 since the start.
+    pub click: u64,
 }
 
 /// The engine's state between frames, for status requests.
@@ -99,8 +135,8 @@ pub enum Command {
         x: f64,
         /// Row.
         y: f64,
-        /// Where the answer goes.
-        reply: oneshot::Sender<Result<Clicked, ClickError>>,
+        /// Where the answer goes, with the click's number.
+        reply: oneshot::Sender<Result<(Clicked, u64), ClickError>>,
     },
     /// "This detection is wrong": the detection under the point trains as
     /// background in a round on its frame; answers with its box.
@@ -111,8 +147,8 @@ pub enum Command {
         x: f64,
         /// Row.
         y: f64,
-        /// Where the answer goes.
-        reply: oneshot::Sender<Result<BBox, ClickError>>,
+        /// Where the answer goes, with the negative click's number.
+        reply: oneshot::Sender<Result<(BBox, u64), ClickError>>,
     },
     /// The user says the tracker lost the target.
     StopTracking(oneshot::Sender<State>),
@@ -132,6 +168,7 @@ pub struct Pipeline {
     to_engine: Arc<Inbox<Detected, Command>>,
     training: TrainingHandle,
     updates: broadcast::Sender<Arc<Update>>,
+    events: broadcast::Sender<Arc<TrainingEvent>>,
     snapshot: watch::Receiver<Snapshot>,
     counters: Arc<PipelineCounters>,
     video: VideoHub,
@@ -172,6 +209,7 @@ impl Pipeline {
         let to_engine = Arc::new(Inbox::new(ENGINE_FRAMES, ENGINE_COMMANDS));
         let training = runner.handle();
         let (updates, _) = broadcast::channel(BROADCAST_UPDATES);
+        let (events, _) = broadcast::channel(BROADCAST_EVENTS);
         let (snapshot_tx, snapshot) = watch::channel(Snapshot::default());
         let mut threads = Vec::new();
 
@@ -218,24 +256,51 @@ impl Pipeline {
         let engine = Engine::new(segmenter, Some(MedianFlow::new(Default::default())), runner);
         let mut live = LiveEngine::new(engine, ring);
         let (input, sender, count) = (to_engine.clone(), updates.clone(), counters.clone());
-        let hub = video.clone();
+        let (hub, event_sender) = (video.clone(), events.clone());
         threads.push(spawn("engine", move || {
+            // The numbers of the last click and negative click.
+            let (mut clicks, mut negatives) = (0, 0);
+            // No event stream is not an error.
+            let event = |frame: &Frame, kind, bbox, click| {
+                let frame = frame.clone();
+                let _ = event_sender.send(Arc::new(TrainingEvent {
+                    frame,
+                    kind,
+                    bbox,
+                    click,
+                }));
+            };
             while let Some(item) = input.pop() {
                 match item {
                     Item::Frame(Detected { seen, version }) => {
                         let update = step(&mut live, seen, version, &count);
                         let frame = &update.seen.frame;
                         hub.publish(frame.id, frame.timestamp, frame.image.clone(), overlay(&update));
+                        // Only a tracked frame starts a round without a click.
+                        if let RoundOutcome::Started(target) = update.round {
+                            event(frame, EventKind::Track, target, clicks);
+                        }
                         // No subscriber is not an error.
                         let _ = sender.send(Arc::new(update));
                     }
                     Item::Command(Command::Click { frame, x, y, reply }) => {
-                        let _ = reply.send(live.click(frame, x, y));
+                        let clicked = live.click(frame, x, y).map(|clicked| {
+                            clicks += 1;
+                            if let RoundOutcome::Started(b) | RoundOutcome::Held(b) = clicked.step.round {
+                                if let Ok(seen) = live.ring().get(frame) {
+                                    event(&seen.frame, EventKind::Click, b, clicks);
+                                }
+                            }
+                            (clicked, clicks)
+                        });
+                        let _ = reply.send(clicked);
                     }
                     Item::Command(Command::NegativeClick { frame, x, y, reply }) => {
                         let found = live.detection_at(frame, x, y).map(|(seen, region)| {
                             live.engine().runner().unlearn(&seen.frame.image, region);
-                            region
+                            negatives += 1;
+                            event(&seen.frame, EventKind::Negative, region, negatives);
+                            (region, negatives)
                         });
                         let _ = reply.send(found);
                     }
@@ -260,6 +325,7 @@ impl Pipeline {
             to_engine,
             training,
             updates,
+            events,
             snapshot,
             counters,
             video,
@@ -280,6 +346,11 @@ impl Pipeline {
     /// A new subscription to every update from now on.
     pub fn subscribe(&self) -> broadcast::Receiver<Arc<Update>> {
         self.updates.subscribe()
+    }
+
+    /// A new subscription to every training event from now on.
+    pub fn training_events(&self) -> broadcast::Receiver<Arc<TrainingEvent>> {
+        self.events.subscribe()
     }
 
     /// The engine's state after its last frame or command.
@@ -345,6 +416,7 @@ fn step(
         tracker: step.tracker,
         state: live.engine().state(),
         trained: step.trained(),
+        round: step.round,
         engine: live.engine().counters(),
     }
 }

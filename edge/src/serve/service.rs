@@ -5,7 +5,7 @@
 //! [`EdgeState::streams`], fed from a broadcast and ended by the client
 //! leaving, the broadcast closing or the shutdown.
 
-use super::pipeline::{Command, Update};
+use super::pipeline::{Command, EventKind, TrainingEvent, Update};
 use super::{transfer, EdgeState, Report, ServeError, Shutdown};
 use crate::engine::background::TrainingCounters;
 use crate::engine::live::Clicked;
@@ -33,6 +33,9 @@ const MAX_UPLOAD: u64 = 256 * 1024 * 1024;
 const STREAM_BUFFER: usize = 4;
 /// JPEG quality of `Frames` when the request leaves it 0.
 const DEFAULT_QUALITY: u8 = 80;
+/// JPEG quality of `TrainingEvents` when the request leaves it 0: these
+/// frames become a data set, so they keep more detail.
+const EVENT_QUALITY: u8 = 90;
 
 /// The service over the shared state.
 #[derive(Clone)]
@@ -145,7 +148,7 @@ impl Edge for EdgeService {
                 reply,
             })
             .map_err(ServeError::from)?;
-        let Clicked { step, target, .. } = answer
+        let (Clicked { step, target, .. }, click) = answer
             .await
             .map_err(|_| ServeError::Stopped)?
             .map_err(ServeError::from)?;
@@ -162,6 +165,7 @@ impl Edge for EdgeService {
             bbox: Some(bounding_box(target)),
             state: engine_state(state).into(),
             round: round.into(),
+            click,
         }))
     }
 
@@ -181,12 +185,13 @@ impl Edge for EdgeService {
                 reply,
             })
             .map_err(ServeError::from)?;
-        let region = answer
+        let (region, click) = answer
             .await
             .map_err(|_| ServeError::Stopped)?
             .map_err(ServeError::from)?;
         Ok(Response::new(pb::NegativeClickReply {
             region: Some(bounding_box(region)),
+            click,
         }))
     }
 
@@ -326,24 +331,14 @@ impl Edge for EdgeService {
         &self,
         request: Request<pb::FramesRequest>,
     ) -> Result<Response<Self::FramesStream>, Status> {
-        let quality = match request.into_inner().quality {
-            0 => DEFAULT_QUALITY,
-            q @ 1..=100 => q as u8,
-            q => return Err(ServeError::InvalidArgument(format!("JPEG quality {q}: give 1 to 100")).into()),
-        };
+        let quality = jpeg_quality(request.into_inner().quality, DEFAULT_QUALITY)?;
         let updates = self.state.pipeline.subscribe();
         relay(&self.state, updates, move |update: Arc<Update>| async move {
-            let frame = update.seen.frame.clone();
-            let jpeg = blocking(move || {
-                let mut jpeg = Vec::new();
-                encode_jpeg(&frame.image, quality, &mut jpeg).map(|()| jpeg)
-            })
-            .await?
-            .map_err(|e| Status::internal(format!("encoding frame {}: {e}", update.seen.frame.id)))?;
+            let frame = &update.seen.frame;
             Ok(pb::JpegFrame {
-                frame_id: update.seen.frame.id,
-                timestamp_us: micros(update.seen.frame.timestamp),
-                jpeg,
+                frame_id: frame.id,
+                timestamp_us: micros(frame.timestamp),
+                jpeg: jpeg(frame, quality).await?,
             })
         })
     }
@@ -359,6 +354,34 @@ impl Edge for EdgeService {
             .map_err(ServeError::from)?;
         Ok(Response::new(pb::OfferReply { sdp: answer }))
     }
+
+    type TrainingEventsStream = Stream<pb::TrainingEvent>;
+
+    async fn training_events(
+        &self,
+        request: Request<pb::TrainingEventsRequest>,
+    ) -> Result<Response<Self::TrainingEventsStream>, Status> {
+        let quality = jpeg_quality(request.into_inner().quality, EVENT_QUALITY)?;
+        let events = self.state.pipeline.training_events();
+        relay(&self.state, events, move |event: Arc<TrainingEvent>| async move {
+            let frame = &event.frame;
+            let kind = match event.kind {
+                EventKind::Click => pb::TrainingEventKind::Click,
+                EventKind::Track => pb::TrainingEventKind::Track,
+                EventKind::Negative => pb::TrainingEventKind::Negative,
+            };
+            Ok(pb::TrainingEvent {
+                frame_id: frame.id,
+                timestamp_us: micros(frame.timestamp),
+                kind: kind.into(),
+                bbox: Some(bounding_box(event.bbox)),
+                click: event.click,
+                width: frame.image.width(),
+                height: frame.image.height(),
+                jpeg: jpeg(frame, quality).await?,
+            })
+        })
+    }
 }
 
 impl EdgeService {
@@ -370,6 +393,26 @@ impl EdgeService {
             model_version: training.published().version(),
         }
     }
+}
+
+/// A request's JPEG quality: 1-100, or 0 for `default`.
+fn jpeg_quality(requested: u32, default: u8) -> Result<u8, Status> {
+    match requested {
+        0 => Ok(default),
+        q @ 1..=100 => Ok(q as u8),
+        q => Err(ServeError::InvalidArgument(format!("JPEG quality {q}: give 1 to 100")).into()),
+    }
+}
+
+/// `frame` as JPEG, encoded off the async workers.
+async fn jpeg(frame: &crate::source::Frame, quality: u8) -> Result<Vec<u8>, Status> {
+    let (id, image) = (frame.id, frame.image.clone());
+    blocking(move || {
+        let mut jpeg = Vec::new();
+        encode_jpeg(&image, quality, &mut jpeg).map(|()| jpeg)
+    })
+    .await?
+    .map_err(|e| Status::internal(format!("encoding frame {id}: {e}")))
 }
 
 /// Runs CPU work `f` off the async workers.

@@ -298,6 +298,29 @@ fn decoded_size(path: &Path) -> (u32, u32) {
     (image.width(), image.height())
 }
 
+/// Exports a small journal as `format`, checks it with the Python `script`
+/// and checks each image it lists (`image FILE W H`) against its decoded
+/// JPEG in `images`.
+fn exported_images_read_back(format: &str, script: &str, images: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let journal = dir.path().join("flight.db");
+    let kept = small_journal(&journal);
+    let out = dir.path().join(format);
+    export(&journal, format, &out);
+    let listed = run_python(script, &[&out]);
+    assert_eq!(listed.len(), kept, "{listed:?}");
+    for line in listed {
+        let mut words = line.split(' ');
+        let file = words.next().unwrap();
+        let size: Vec<u32> = words.map(|w| w.parse().unwrap()).collect();
+        assert_eq!(
+            decoded_size(&out.join(images).join(file)),
+            (size[0], size[1]),
+            "{file}"
+        );
+    }
+}
+
 const COCO_CHECK: &str = r#"
 import os, sys
 from pycocotools.coco import COCO
@@ -317,23 +340,7 @@ for image_id, image in coco.imgs.items():
 
 #[test]
 fn the_coco_export_reads_with_pycocotools() {
-    let dir = tempfile::tempdir().unwrap();
-    let journal = dir.path().join("flight.db");
-    let kept = small_journal(&journal);
-    let out = dir.path().join("coco");
-    export(&journal, "coco", &out);
-    let listed = run_python(COCO_CHECK, &[&out]);
-    assert_eq!(listed.len(), kept, "{listed:?}");
-    for line in listed {
-        let mut words = line.split(' ');
-        let file = words.next().unwrap();
-        let size: Vec<u32> = words.map(|w| w.parse().unwrap()).collect();
-        assert_eq!(
-            decoded_size(&out.join("images").join(file)),
-            (size[0], size[1]),
-            "{file}"
-        );
-    }
+    exported_images_read_back("coco", COCO_CHECK, "images");
 }
 
 const VOC_CHECK: &str = r#"
@@ -358,23 +365,7 @@ for name in names:
 
 #[test]
 fn the_voc_export_parses_as_xml() {
-    let dir = tempfile::tempdir().unwrap();
-    let journal = dir.path().join("flight.db");
-    let kept = small_journal(&journal);
-    let out = dir.path().join("voc");
-    export(&journal, "voc", &out);
-    let listed = run_python(VOC_CHECK, &[&out]);
-    assert_eq!(listed.len(), kept, "{listed:?}");
-    for line in listed {
-        let mut words = line.split(' ');
-        let file = words.next().unwrap();
-        let size: Vec<u32> = words.map(|w| w.parse().unwrap()).collect();
-        assert_eq!(
-            decoded_size(&out.join("JPEGImages").join(file)),
-            (size[0], size[1]),
-            "{file}"
-        );
-    }
+    exported_images_read_back("voc", VOC_CHECK, "JPEGImages");
 }
 
 #[test]

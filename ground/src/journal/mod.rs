@@ -3,6 +3,8 @@
 //! on its disk.
 //!
 //! A flight is one run of the ground station ([`Journal::begin_flight`]).
+//! The frames an edge trained on come from its `TrainingEvents` stream
+//! ([`TrainedFrame::from_event`] into [`Journal::record_trained_frame`]).
 //! Each `record_*` call is one transaction that SQLite has made durable
 //! (WAL with `synchronous=FULL`: the log is fsync'd at every commit) before
 //! it returns, so a handler that records a click before it answers the
@@ -18,6 +20,7 @@
 //! open their own read-only connection, so they never hold the writers up
 //! (WAL lets readers and a writer run together).
 
+mod from_edge;
 mod records;
 mod schema;
 

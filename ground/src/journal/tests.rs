@@ -246,3 +246,26 @@ fn a_file_that_is_not_a_journal_is_an_error_naming_it() {
     let error = Journal::open(&path).err().expect("refused");
     assert!(error.to_string().contains("not.db"), "{error}");
 }
+
+#[test]
+fn threads_sharing_a_journal_each_get_their_own_click_ids() {
+    let (_dir, journal) = journal();
+    let journal = std::sync::Arc::new(journal);
+    let flight = journal.begin_flight().unwrap();
+    let writers: Vec<_> = (0..4u64)
+        .map(|t| {
+            let journal = journal.clone();
+            std::thread::spawn(move || {
+                (0..10)
+                    .map(|i| journal.record_click(flight, &click("e1", ClickKind::Click, t * 10 + i)))
+                    .collect::<Result<Vec<_>, _>>()
+                    .unwrap()
+            })
+        })
+        .collect();
+    let mut ids: Vec<ClickId> = writers.into_iter().flat_map(|w| w.join().unwrap()).collect();
+    ids.sort();
+    ids.dedup();
+    assert_eq!(ids.len(), 40);
+    assert_eq!(journal.clicks(flight).unwrap().len(), 40);
+}

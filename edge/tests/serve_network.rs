@@ -629,3 +629,108 @@ async fn a_webrtc_viewer_gets_the_subscribed_frames_with_their_overlays() {
     assert!(video.frames_encoded >= 5, "{video:?}");
     within(viewer.close()).await.unwrap();
 }
+
+/// The published weights, from a checkpoint download.
+async fn published_weights(client: &mut EdgeClient<Channel>) -> std::collections::HashMap<String, Vec<f32>> {
+    let bytes: Vec<u8> = within(async {
+        let stream = client
+            .download_checkpoint(pb::DownloadCheckpointRequest {})
+            .await
+            .unwrap()
+            .into_inner();
+        let chunks: Vec<pb::CheckpointChunk> = stream.map(Result::unwrap).collect().await;
+        chunks.into_iter().flat_map(|c| c.data).collect()
+    })
+    .await;
+    candle_core::safetensors::load_buffer(&bytes, &candle_core::Device::Cpu)
+        .unwrap()
+        .into_iter()
+        .map(|(name, t)| {
+            let values = t
+                .flatten_all()
+                .unwrap()
+                .to_dtype(candle_core::DType::F32)
+                .unwrap();
+            (name, values.to_vec1().unwrap())
+        })
+        .collect()
+}
+
+#[tokio::test]
+async fn an_undo_takes_back_the_click_its_track_and_its_rounds() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("seq");
+    let seq = render(Phase::Train, 40, &dir);
+    let edge = Edge::start(&["--source", dir.to_str().unwrap(), "--fps", "8"]).await;
+    let mut client = edge.client().await;
+    let refused = within(client.undo_click(pb::UndoClickRequest {})).await;
+    assert_eq!(
+        refused.unwrap_err().code(),
+        Code::FailedPrecondition,
+        "no click yet"
+    );
+    let pretrained = published_weights(&mut client).await;
+
+    let mut updates = within(client.subscribe(pb::SubscribeRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    let mut reports = within(client.training_reports(pb::TrainingReportsRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    // A click on the target, as the scripted user makes it.
+    let reply = loop {
+        let update = within(updates.next()).await.unwrap().unwrap();
+        let Some(target) = seq.truth((update.frame_id % seq.len() as u64) as usize) else {
+            continue;
+        };
+        let (x, y) = target.center();
+        let request = pb::ClickRequest {
+            frame_id: update.frame_id,
+            x,
+            y,
+        };
+        match within(client.click(request)).await {
+            Ok(reply) => break reply.into_inner(),
+            Err(status) => assert_eq!(status.code(), Code::NotFound, "{status}"),
+        }
+    };
+    assert_eq!(reply.click, 1);
+    // Its round (tracked ones may come first and after).
+    loop {
+        let report = within(reports.next()).await.unwrap().unwrap();
+        assert!(report.error.is_empty(), "a round failed: {}", report.error);
+        if report.clicked {
+            break;
+        }
+    }
+    let before = within(client.status(pb::StatusRequest {}))
+        .await
+        .unwrap()
+        .into_inner()
+        .model_version;
+    assert!(before >= 1);
+
+    let undone = within(client.undo_click(pb::UndoClickRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!((undone.click, undone.negative), (1, false));
+    assert_eq!(undone.state, pb::EngineState::Waiting as i32);
+    assert!(
+        undone.model_version > before,
+        "{} after {before}",
+        undone.model_version
+    );
+    // The weights are those from before the click, to the bit.
+    assert_eq!(published_weights(&mut client).await, pretrained);
+    let status = within(client.status(pb::StatusRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(status.counters.unwrap().clicks_undone, 1);
+    assert_eq!(status.state, pb::EngineState::Waiting as i32);
+    let again = within(client.undo_click(pb::UndoClickRequest {})).await;
+    assert_eq!(again.unwrap_err().code(), Code::FailedPrecondition, "undone once");
+}

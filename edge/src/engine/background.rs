@@ -9,13 +9,21 @@
 //! it busy is dropped and counted by the engine) and one for the user's
 //! rounds, which waits for the running round (a newer user round replaces
 //! the waiting one, counted in [`TrainingCounters::replaced`]). The user's
-//! slot goes first; a negative click ([`Background::unlearn`]) takes it too.
-//! Pausing stops new rounds; the user's slot still fills.
+//! slot goes first; a negative click ([`RoundRunner::unlearn`]) takes it
+//! too. Pausing stops new rounds; the user's slot still fills.
+//!
+//! Undo: before the first round of each new user click the worker keeps a
+//! copy of the trainer's state ([`Rewind`], the last
+//! [`UNDO_DEPTH`](super::UNDO_DEPTH)), so that forgetting a click
+//! ([`RoundRunner::forget`]) drops its waiting rounds at once and, next
+//! thing on the worker, goes back to the state before it and publishes it
+//! as a new model version ([`TrainingHandle::settled`] answers with it).
+//! A reset or a load starts that history afresh.
 
 use super::RoundRunner;
 use crate::detect::ScoredBox;
 use crate::geometry::BBox;
-use crate::train::{Published, Trainer};
+use crate::train::{Published, Rewind, Trainer};
 use image::RgbImage;
 use std::collections::{HashMap, VecDeque};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
@@ -81,6 +89,8 @@ struct Job {
     frame: Arc<RgbImage>,
     lesson: Lesson,
     clicked: bool,
+    /// The user click it belongs to.
+    click: u64,
 }
 
 type Reply<T> = tokio::sync::oneshot::Sender<Result<T, TrainingError>>;
@@ -93,6 +103,11 @@ enum Command {
     Load(HashMap<String, candle_core::Tensor>, Reply<u64>),
     /// A copy of the published weights and the rounds behind them.
     Weights(Reply<(HashMap<String, candle_core::Tensor>, u64)>),
+    /// Back to the state before this click, if one is kept.
+    Rewind(u64),
+    /// The version published once every earlier command is done (or why
+    /// the last rewind failed).
+    Settled(Reply<u64>),
 }
 
 #[derive(Default)]
@@ -164,16 +179,6 @@ impl Background {
         })
     }
 
-    /// Queues a round that trains `region` of `frame` as background (the
-    /// user says the detection there is wrong), in the user's slot.
-    pub fn unlearn(&self, frame: &Arc<RgbImage>, region: BBox) {
-        self.submit(Job {
-            frame: frame.clone(),
-            lesson: Lesson::Background(region),
-            clicked: true,
-        });
-    }
-
     /// A handle for other threads.
     pub fn handle(&self) -> TrainingHandle {
         TrainingHandle {
@@ -212,22 +217,49 @@ impl RoundRunner for Background {
         !q.running && !q.paused && q.user.is_none() && q.tracked.is_none() && q.commands.is_empty()
     }
 
-    fn start_round(&mut self, frame: &Arc<RgbImage>, target: BBox) -> candle_core::Result<()> {
+    fn start_round(&mut self, frame: &Arc<RgbImage>, target: BBox, click: u64) -> candle_core::Result<()> {
         self.submit(Job {
             frame: frame.clone(),
             lesson: Lesson::Object(target),
             clicked: false,
+            click,
         });
         Ok(())
     }
 
-    fn hold_round(&mut self, frame: &Arc<RgbImage>, target: BBox) -> candle_core::Result<bool> {
+    fn hold_round(&mut self, frame: &Arc<RgbImage>, target: BBox, click: u64) -> candle_core::Result<bool> {
         self.submit(Job {
             frame: frame.clone(),
             lesson: Lesson::Object(target),
             clicked: true,
+            click,
         });
         Ok(true)
+    }
+
+    fn unlearn(&mut self, frame: &Arc<RgbImage>, region: BBox, click: u64) -> candle_core::Result<()> {
+        self.submit(Job {
+            frame: frame.clone(),
+            lesson: Lesson::Background(region),
+            clicked: true,
+            click,
+        });
+        Ok(())
+    }
+
+    fn forget(&mut self, click: u64) {
+        let mut queue = self.shared.lock();
+        let q = &mut *queue;
+        for slot in [&mut q.user, &mut q.tracked] {
+            if slot.as_ref().is_some_and(|job| job.click >= click) {
+                *slot = None;
+                q.counters.started -= 1;
+            }
+        }
+        if !q.closed {
+            q.commands.push_back(Command::Rewind(click));
+        }
+        self.shared.wake.notify_all();
     }
 
     fn detect(&self, frame: &RgbImage) -> candle_core::Result<Vec<ScoredBox>> {
@@ -283,6 +315,13 @@ impl TrainingHandle {
         answer(self.command(|reply| Command::Load(weights, reply))).await
     }
 
+    /// The version published once the worker has done every command given
+    /// before this one (a rewind after [`RoundRunner::forget`] included);
+    /// an error when that rewind failed.
+    pub async fn settled(&self) -> Result<u64, TrainingError> {
+        answer(self.command(Command::Settled)).await
+    }
+
     /// A copy of the published weights and the rounds behind them.
     pub async fn weights(&self) -> Result<(HashMap<String, candle_core::Tensor>, u64), TrainingError> {
         answer(self.command(Command::Weights)).await
@@ -326,11 +365,20 @@ fn work(
     pool: &rayon::ThreadPool,
     on_round: &dyn Fn(RoundReport),
 ) {
+    // The states before the last user clicks' first rounds, oldest first.
+    let mut points: VecDeque<(u64, Rewind)> = VecDeque::with_capacity(super::UNDO_DEPTH);
+    let mut failed_rewind = None;
     while let Some(next) = next(shared) {
         match next {
             Next::Round(job) => {
                 let began = Instant::now();
                 let round = pool.install(|| -> candle_core::Result<(f32, u64)> {
+                    if job.click > points.back().map_or(0, |p| p.0) {
+                        if points.len() == super::UNDO_DEPTH {
+                            points.pop_front();
+                        }
+                        points.push_back((job.click, trainer.rewind_point()?));
+                    }
                     let loss = match job.lesson {
                         Lesson::Object(target) => trainer.round(&job.frame, target)?,
                         Lesson::Background(region) => trainer.negative_round(&job.frame, region, None)?,
@@ -356,6 +404,7 @@ fn work(
                 on_round(report);
             }
             Next::Command(Command::Reset(reply)) => {
+                points.clear();
                 let _ = reply.send(replace(shared, &mut trainer, pool, fresh()));
             }
             Next::Command(Command::Load(weights, reply)) => {
@@ -364,7 +413,32 @@ fn work(
                         .map(|()| t)
                         .map_err(candle_core::Error::wrap)
                 });
+                if loaded.is_ok() {
+                    points.clear();
+                }
                 let _ = reply.send(replace(shared, &mut trainer, pool, loaded));
+            }
+            Next::Command(Command::Rewind(click)) => {
+                // The first state kept from `click` on is the one before it.
+                let first = points.iter().position(|p| p.0 >= click);
+                if let Some((_, point)) = first.and_then(|i| {
+                    let point = points.remove(i);
+                    points.truncate(i);
+                    point
+                }) {
+                    let rewound = pool.install(|| -> candle_core::Result<u64> {
+                        trainer.rewind(&point)?;
+                        Ok(shared.published.publish(trainer.snapshot()?))
+                    });
+                    failed_rewind = rewound.err().map(TrainingError::from);
+                }
+            }
+            Next::Command(Command::Settled(reply)) => {
+                let _ = reply.send(
+                    failed_rewind
+                        .take()
+                        .map_or_else(|| Ok(shared.published.version()), Err),
+                );
             }
             Next::Command(Command::Weights(reply)) => {
                 let weights = trainer.published_weights().map(|w| (w, trainer.rounds()));

@@ -8,7 +8,9 @@
 //! them).
 
 use super::ring::{FrameRing, RingMiss, Seen};
-use super::{Annotation, ClickSegmenter, Engine, EngineError, RoundRunner, Step};
+use super::{
+    Annotation, ClickSegmenter, Engine, EngineError, NothingToUndo, RoundRunner, Step, Undone, UserClick,
+};
 use crate::geometry::BBox;
 use crate::track::Tracker;
 
@@ -55,6 +57,8 @@ pub struct Clicked {
     pub target: BBox,
     /// Later frames fed to catch the tracker up to the newest.
     pub caught_up: usize,
+    /// The click's number ([`UserClick::number`]).
+    pub click: u64,
 }
 
 /// An [`Engine`] fed by a live stream (see the [module docs](self)).
@@ -98,6 +102,7 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> LiveEngine<S, T, R> {
         let step = self
             .engine
             .annotate(&seen.frame.image, Annotation::Click { x, y })?;
+        let click = self.engine.clicks();
         let target = match step.round {
             super::RoundOutcome::Started(b) | super::RoundOutcome::Held(b) => b,
             _ => {
@@ -119,7 +124,22 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> LiveEngine<S, T, R> {
             step,
             target,
             caught_up,
+            click,
         })
+    }
+
+    /// A negative click at (`x`, `y`) on frame `id`: the detection under
+    /// it ([`LiveEngine::detection_at`]) trains as background. Returns the
+    /// click and the detection's box.
+    pub fn negative_click(&mut self, id: u64, x: f64, y: f64) -> Result<(UserClick, BBox), ClickError> {
+        let (seen, region) = self.detection_at(id, x, y)?;
+        let frame = seen.frame.image.clone();
+        Ok((self.engine.reject(&frame, region)?, region))
+    }
+
+    /// Takes back the newest click ([`Engine::undo`]).
+    pub fn undo(&mut self) -> Result<Undone, NothingToUndo> {
+        self.engine.undo()
     }
 
     /// The detection a negative click at (`x`, `y`) on frame `id` names:

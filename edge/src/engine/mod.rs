@@ -32,6 +32,15 @@
 //! recent frames so that a click lands on the frame it was made on, and
 //! [`background::Background`] trains on its own thread.
 //!
+//! Every user click, on the target ([`Engine::annotate`]) or on a wrong
+//! detection ([`Engine::reject`]), gets a number from one sequence (1, 2,
+//! ...), and every round belongs to one click: the click's own, or the
+//! click that started the track it comes from. [`Engine::undo`] takes back
+//! the newest of the last [`UNDO_DEPTH`] clicks: the engine stops that
+//! click's track if it still runs, and the runner is told which click's
+//! rounds to forget (the background runner also restores the weights from
+//! before it, see [`background`]).
+//!
 //! Three [`Extensions`] beyond the paper can be switched on: re-acquiring a
 //! lost target from the detector under training, skipping the rounds of
 //! tracked frames the detector already gets right, and starting the tracker
@@ -51,7 +60,11 @@ use crate::segment::SegmentError;
 use crate::track::{TrackFailure, Tracker};
 use image::RgbImage;
 use serde::Serialize;
+use std::collections::VecDeque;
 use std::sync::Arc;
+
+/// How many of the newest user clicks [`Engine::undo`] can take back.
+pub const UNDO_DEPTH: usize = 4;
 
 /// What the user gave on a frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -116,6 +129,30 @@ impl Step {
     }
 }
 
+/// A user's click as the engine numbers it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UserClick {
+    /// Its number: 1 for the first click of either kind, one more per click.
+    pub number: u64,
+    /// A negative click (a wrong detection), not a click on the target.
+    pub negative: bool,
+}
+
+/// What [`Engine::undo`] did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Undone {
+    /// The click taken back.
+    pub click: UserClick,
+    /// Whether its track was still running and has been stopped.
+    pub stopped: bool,
+}
+
+/// [`Engine::undo`] found no click to take back: none was made, the last
+/// [`UNDO_DEPTH`] are undone already, or only older ones are left.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("no click to undo")]
+pub struct NothingToUndo;
+
 /// Running totals, for status reports.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct Counters {
@@ -135,6 +172,10 @@ pub struct Counters {
     pub skipped: u64,
     /// Tracker failures recovered from the detector ([`Reacquire`]).
     pub reacquired: u64,
+    /// Negative clicks ([`Engine::reject`]).
+    pub negatives: u64,
+    /// Clicks taken back ([`Engine::undo`]).
+    pub undone: u64,
 }
 
 /// Why the engine could not handle a frame. A click the segmenter refuses
@@ -173,6 +214,10 @@ pub struct Engine<S, T, R> {
     /// The target's last box, annotated or tracked: where re-acquisition
     /// looks.
     last: Option<BBox>,
+    /// The click whose track the tracked rounds belong to.
+    track_of: u64,
+    /// The newest clicks that can be undone, oldest first.
+    undoable: VecDeque<UserClick>,
     counters: Counters,
 }
 
@@ -191,6 +236,8 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
             extensions,
             state: State::Waiting,
             last: None,
+            track_of: 0,
+            undoable: VecDeque::with_capacity(UNDO_DEPTH),
             counters: Counters::default(),
         }
     }
@@ -203,6 +250,11 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
     /// The running totals.
     pub fn counters(&self) -> Counters {
         self.counters
+    }
+
+    /// User clicks so far, of either kind: the newest one's number.
+    pub fn clicks(&self) -> u64 {
+        self.counters.annotations + self.counters.negatives
     }
 
     /// The round runner (the trainer, to evaluate or save it).
@@ -239,6 +291,8 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
         };
         self.counters.frames += 1;
         self.counters.annotations += 1;
+        let click = self.new_click(false);
+        self.track_of = click;
         self.last = Some(start);
         let tracker = self
             .tracker
@@ -251,7 +305,7 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
         let idle = self.runner.is_idle();
         let round = if self
             .runner
-            .hold_round(frame, target)
+            .hold_round(frame, target, click)
             .map_err(EngineError::Round)?
         {
             if idle {
@@ -262,7 +316,7 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
                 RoundOutcome::Held(target)
             }
         } else if idle {
-            self.start_round(frame, target)?
+            self.start_round(frame, target, click)?
         } else {
             self.drop_event()
         };
@@ -309,7 +363,7 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
                 self.counters.skipped += 1;
                 RoundOutcome::Skipped
             } else {
-                self.start_round(frame, target)?
+                self.start_round(frame, target, self.track_of)?
             }
         } else {
             self.drop_event()
@@ -355,15 +409,59 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
         self.state = State::Waiting;
     }
 
+    /// A negative click: what the detector finds in `region` of `frame` is
+    /// wrong, and a round trains it as background. Returns the click.
+    pub fn reject(&mut self, frame: &Arc<RgbImage>, region: BBox) -> Result<UserClick, EngineError> {
+        let number = self.clicks() + 1;
+        self.runner
+            .unlearn(frame, region, number)
+            .map_err(EngineError::Round)?;
+        self.counters.negatives += 1;
+        self.new_click(true);
+        Ok(UserClick {
+            number,
+            negative: true,
+        })
+    }
+
+    /// Takes back the newest user click not yet undone (of the last
+    /// [`UNDO_DEPTH`]): its track stops if it still runs, and the runner
+    /// forgets the click's rounds ([`RoundRunner::forget`]).
+    pub fn undo(&mut self) -> Result<Undone, NothingToUndo> {
+        let click = self.undoable.pop_back().ok_or(NothingToUndo)?;
+        let stopped = !click.negative && self.track_of == click.number && self.state == State::Tracking;
+        if stopped {
+            self.state = State::Waiting;
+        }
+        self.runner.forget(click.number);
+        self.counters.undone += 1;
+        Ok(Undone { click, stopped })
+    }
+
+    /// Numbers a click just counted and keeps it for [`Engine::undo`].
+    fn new_click(&mut self, negative: bool) -> u64 {
+        let number = self.clicks();
+        if self.undoable.len() == UNDO_DEPTH {
+            self.undoable.pop_front();
+        }
+        self.undoable.push_back(UserClick { number, negative });
+        number
+    }
+
     fn segment(&self, frame: &RgbImage, (x, y): (f64, f64)) -> Result<ClickBoxes, EngineError> {
         self.segmenter
             .click_boxes(frame, (x, y))
             .map_err(|source| EngineError::Segment { x, y, source })
     }
 
-    fn start_round(&mut self, frame: &Arc<RgbImage>, target: BBox) -> Result<RoundOutcome, EngineError> {
+    fn start_round(
+        &mut self,
+        frame: &Arc<RgbImage>,
+        target: BBox,
+        click: u64,
+    ) -> Result<RoundOutcome, EngineError> {
         self.runner
-            .start_round(frame, target)
+            .start_round(frame, target, click)
             .map_err(EngineError::Round)?;
         self.counters.rounds += 1;
         Ok(RoundOutcome::Started(target))

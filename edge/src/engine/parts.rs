@@ -48,18 +48,29 @@ pub trait RoundRunner {
     fn is_idle(&self) -> bool;
 
     /// Starts one online round on `frame` with the target at `target`
-    /// (frame pixels). A synchronous runner trains before it returns; a
-    /// background one hands the round over and returns at once.
-    fn start_round(&mut self, frame: &Arc<RgbImage>, target: BBox) -> candle_core::Result<()>;
+    /// (frame pixels), which belongs to user click `click` (see the
+    /// [engine's docs](super)). A synchronous runner trains before it
+    /// returns; a background one hands the round over and returns at once.
+    fn start_round(&mut self, frame: &Arc<RgbImage>, target: BBox, click: u64) -> candle_core::Result<()>;
 
-    /// Keeps a user's round on `frame` for when the running one ends, in a
-    /// slot of one (a newer one replaces it). Returns false when the runner
-    /// keeps no rounds (the engine then drops the event); a synchronous
-    /// runner, never busy, never needs to.
-    fn hold_round(&mut self, frame: &Arc<RgbImage>, target: BBox) -> candle_core::Result<bool> {
-        let _ = (frame, target);
+    /// Keeps a user's round on `frame` (of click `click`) for when the
+    /// running one ends, in a slot of one (a newer one replaces it).
+    /// Returns false when the runner keeps no rounds (the engine then drops
+    /// the event); a synchronous runner, never busy, never needs to.
+    fn hold_round(&mut self, frame: &Arc<RgbImage>, target: BBox, click: u64) -> candle_core::Result<bool> {
+        let _ = (frame, target, click);
         Ok(false)
     }
+
+    /// A round for negative click `click`: what the detector finds in
+    /// `region` of `frame` is wrong and trains as background. It runs in
+    /// the user's slot like a click's.
+    fn unlearn(&mut self, frame: &Arc<RgbImage>, region: BBox, click: u64) -> candle_core::Result<()>;
+
+    /// Forgets click `click` and every later one (the engine undoes them):
+    /// their rounds still waiting are dropped, and a runner that keeps
+    /// earlier states of the model goes back to the one before them.
+    fn forget(&mut self, click: u64);
 
     /// The current model's detections on `frame`, best first (for the
     /// engine's [extensions](super::Extensions)).
@@ -74,9 +85,17 @@ impl RoundRunner for Trainer {
         true
     }
 
-    fn start_round(&mut self, frame: &Arc<RgbImage>, target: BBox) -> candle_core::Result<()> {
+    fn start_round(&mut self, frame: &Arc<RgbImage>, target: BBox, _: u64) -> candle_core::Result<()> {
         self.round(frame, target).map(drop)
     }
+
+    fn unlearn(&mut self, frame: &Arc<RgbImage>, region: BBox, _: u64) -> candle_core::Result<()> {
+        self.negative_round(frame, region, None).map(drop)
+    }
+
+    /// Nothing waits in a synchronous trainer, and it keeps no earlier
+    /// states: its rounds stay in the weights (the benchmark never undoes).
+    fn forget(&mut self, _: u64) {}
 
     fn detect(&self, frame: &RgbImage) -> candle_core::Result<Vec<ScoredBox>> {
         self.live_detector().detect(frame)

@@ -57,13 +57,17 @@ impl Tracker for ScriptedTracker {
     }
 }
 
-/// Records the target of every round; refuses new rounds while `busy`;
-/// "detects" `detections` on every frame.
+/// Records the target of every round (and the click it belongs to),
+/// every negative round and every forgotten click; refuses new rounds
+/// while `busy`; "detects" `detections` on every frame.
 #[derive(Default)]
 struct RecordingRunner {
     busy: bool,
     fail: bool,
     rounds: Vec<BBox>,
+    owners: Vec<u64>,
+    negatives: Vec<(BBox, u64)>,
+    forgotten: Vec<u64>,
     detections: Vec<ScoredBox>,
     detect_calls: std::cell::Cell<usize>,
 }
@@ -73,12 +77,25 @@ impl RoundRunner for RecordingRunner {
         !self.busy
     }
 
-    fn start_round(&mut self, _: &Arc<RgbImage>, target: BBox) -> candle_core::Result<()> {
+    fn start_round(&mut self, _: &Arc<RgbImage>, target: BBox, click: u64) -> candle_core::Result<()> {
         if self.fail {
             candle_core::bail!("out of memory");
         }
         self.rounds.push(target);
+        self.owners.push(click);
         Ok(())
+    }
+
+    fn unlearn(&mut self, _: &Arc<RgbImage>, region: BBox, click: u64) -> candle_core::Result<()> {
+        if self.fail {
+            candle_core::bail!("out of memory");
+        }
+        self.negatives.push((region, click));
+        Ok(())
+    }
+
+    fn forget(&mut self, click: u64) {
+        self.forgotten.push(click);
     }
 
     fn detect(&self, _: &RgbImage) -> candle_core::Result<Vec<ScoredBox>> {
@@ -421,4 +438,89 @@ fn a_tight_start_tracks_from_the_tight_box_and_trains_on_the_paper_box() {
     let drawn = BBox::new(5.0, 6.0, 12.0, 9.0);
     e.annotate(&frame(), Annotation::Box(drawn)).unwrap();
     assert_eq!(tracker(&e).inits[1], drawn);
+}
+
+#[test]
+fn clicks_of_both_kinds_share_one_numbering_and_rounds_belong_to_their_click() {
+    let seg = SquareSegmenter::default();
+    let tracked = BBox::new(30.0, 20.0, 16.0, 8.0);
+    let mut e = engine(&seg, &[Ok(tracked), Ok(tracked)]);
+    e.annotate(&frame(), CLICK).unwrap();
+    e.advance(&frame()).unwrap();
+    let wrong = BBox::new(1.0, 2.0, 5.0, 5.0);
+    let negative = e.reject(&frame(), wrong).unwrap();
+    assert_eq!(
+        negative,
+        UserClick {
+            number: 2,
+            negative: true
+        }
+    );
+    // The track of click 1 goes on after the negative click 2.
+    e.advance(&frame()).unwrap();
+    assert_eq!(e.runner().owners, [1, 1, 1]);
+    assert_eq!(e.runner().negatives, [(wrong, 2)]);
+    assert_eq!(e.clicks(), 2);
+    let c = e.counters();
+    assert_eq!((c.annotations, c.negatives, c.rounds), (1, 1, 3));
+}
+
+#[test]
+fn undo_takes_back_the_newest_click_and_stops_its_track() {
+    let seg = SquareSegmenter::default();
+    let tracked = BBox::new(30.0, 20.0, 16.0, 8.0);
+    let mut e = engine(&seg, &[Ok(tracked)]);
+    assert_eq!(e.undo(), Err(NothingToUndo), "no click yet");
+    e.annotate(&frame(), CLICK).unwrap();
+    e.reject(&frame(), BBox::new(1.0, 2.0, 5.0, 5.0)).unwrap();
+    // The negative click goes first; the track of click 1 keeps running.
+    let undone = e.undo().unwrap();
+    assert_eq!(
+        undone,
+        Undone {
+            click: UserClick {
+                number: 2,
+                negative: true
+            },
+            stopped: false
+        }
+    );
+    assert_eq!(e.state(), State::Tracking);
+    assert!(e.advance(&frame()).unwrap().trained());
+    // Then click 1, whose track stops: no more rounds until a new click.
+    let undone = e.undo().unwrap();
+    assert_eq!(undone.click.number, 1);
+    assert!(undone.stopped);
+    assert_eq!(e.state(), State::Waiting);
+    assert_eq!(e.advance(&frame()).unwrap().round, RoundOutcome::NoEvent);
+    assert_eq!(e.runner().forgotten, [2, 1]);
+    assert_eq!(e.undo(), Err(NothingToUndo), "each click is undone once");
+    assert_eq!(e.counters().undone, 2);
+
+    // Numbers go on counting after an undo.
+    e.annotate(&frame(), CLICK).unwrap();
+    assert_eq!(e.clicks(), 3);
+    assert_eq!(*e.runner().owners.last().unwrap(), 3);
+}
+
+#[test]
+fn undo_reaches_back_the_last_few_clicks_only() {
+    let seg = SquareSegmenter::default();
+    let mut e: TestEngine = Engine::new(&seg, None, RecordingRunner::default());
+    for _ in 0..UNDO_DEPTH + 2 {
+        e.annotate(&frame(), CLICK).unwrap();
+    }
+    let undone: Vec<u64> = std::iter::from_fn(|| e.undo().ok().map(|u| u.click.number)).collect();
+    let newest = (UNDO_DEPTH + 2) as u64;
+    assert_eq!(undone, (3..=newest).rev().collect::<Vec<_>>());
+}
+
+#[test]
+fn a_refused_negative_click_is_not_numbered() {
+    let seg = SquareSegmenter::default();
+    let mut e = engine(&seg, &[]);
+    e.runner.fail = true;
+    assert!(e.reject(&frame(), BBox::new(1.0, 2.0, 5.0, 5.0)).is_err());
+    assert_eq!((e.clicks(), e.counters().negatives), (0, 0));
+    assert_eq!(e.undo(), Err(NothingToUndo));
 }

@@ -4,7 +4,7 @@ use super::inbox::Refused;
 use super::transfer::TransferError;
 use crate::engine::background::TrainingError;
 use crate::engine::live::ClickError;
-use crate::engine::EngineError;
+use crate::engine::{EngineError, NothingToUndo};
 use crate::segment::SegmentError;
 use crate::stream::StreamError;
 use tonic::{Code, Status};
@@ -15,6 +15,9 @@ pub enum ServeError {
     /// A click could not be applied.
     #[error(transparent)]
     Click(#[from] ClickError),
+    /// There was no click to undo.
+    #[error(transparent)]
+    Undo(#[from] NothingToUndo),
     /// The engine's command queue refused the request.
     #[error("engine: {0}")]
     Queue(#[from] Refused),
@@ -45,7 +48,9 @@ impl From<ServeError> for Status {
             },
             ServeError::Click(ClickError::Engine(_)) => Code::Internal,
             ServeError::Click(ClickError::OutsideFrame { .. }) => Code::InvalidArgument,
-            ServeError::Click(ClickError::NoDetection { .. }) => Code::FailedPrecondition,
+            ServeError::Click(ClickError::NoDetection { .. }) | ServeError::Undo(_) => {
+                Code::FailedPrecondition
+            }
             ServeError::Queue(Refused::Full) => Code::ResourceExhausted,
             ServeError::Queue(Refused::Closed) | ServeError::Stopped => Code::Unavailable,
             ServeError::Training(TrainingError::Stopped) => Code::Unavailable,

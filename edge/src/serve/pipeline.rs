@@ -21,7 +21,7 @@ use crate::detect::ScoredBox;
 use crate::engine::background::{Background, TrainingHandle};
 use crate::engine::live::{ClickError, Clicked, LiveEngine};
 use crate::engine::ring::Seen;
-use crate::engine::{Counters, Engine, State};
+use crate::engine::{Counters, Engine, NothingToUndo, State, Undone, UserClick};
 use crate::geometry::BBox;
 use crate::segment::Segmenter;
 use crate::source::{Frame, FrameSource};
@@ -103,7 +103,8 @@ pub enum Command {
         reply: oneshot::Sender<Result<Clicked, ClickError>>,
     },
     /// "This detection is wrong": the detection under the point trains as
-    /// background in a round on its frame; answers with its box.
+    /// background in a round on its frame; answers with the click and the
+    /// detection's box.
     NegativeClick {
         /// The frame's id.
         frame: u64,
@@ -112,10 +113,13 @@ pub enum Command {
         /// Row.
         y: f64,
         /// Where the answer goes.
-        reply: oneshot::Sender<Result<BBox, ClickError>>,
+        reply: oneshot::Sender<Result<(UserClick, BBox), ClickError>>,
     },
     /// The user says the tracker lost the target.
     StopTracking(oneshot::Sender<State>),
+    /// Take back the newest click ([`crate::engine::Engine::undo`]);
+    /// answers with it and the engine's state after.
+    Undo(oneshot::Sender<Result<(Undone, State), NothingToUndo>>),
 }
 
 /// A frame with the detector's boxes, for the engine.
@@ -233,11 +237,10 @@ impl Pipeline {
                         let _ = reply.send(live.click(frame, x, y));
                     }
                     Item::Command(Command::NegativeClick { frame, x, y, reply }) => {
-                        let found = live.detection_at(frame, x, y).map(|(seen, region)| {
-                            live.engine().runner().unlearn(&seen.frame.image, region);
-                            region
-                        });
-                        let _ = reply.send(found);
+                        let _ = reply.send(live.negative_click(frame, x, y));
+                    }
+                    Item::Command(Command::Undo(reply)) => {
+                        let _ = reply.send(live.undo().map(|undone| (undone, live.engine().state())));
                     }
                     Item::Command(Command::StopTracking(reply)) => {
                         live.stop_tracking();

@@ -145,7 +145,9 @@ impl Edge for EdgeService {
                 reply,
             })
             .map_err(ServeError::from)?;
-        let Clicked { step, target, .. } = answer
+        let Clicked {
+            step, target, click, ..
+        } = answer
             .await
             .map_err(|_| ServeError::Stopped)?
             .map_err(ServeError::from)?;
@@ -162,6 +164,7 @@ impl Edge for EdgeService {
             bbox: Some(bounding_box(target)),
             state: engine_state(state).into(),
             round: round.into(),
+            click,
         }))
     }
 
@@ -181,12 +184,13 @@ impl Edge for EdgeService {
                 reply,
             })
             .map_err(ServeError::from)?;
-        let region = answer
+        let (click, region) = answer
             .await
             .map_err(|_| ServeError::Stopped)?
             .map_err(ServeError::from)?;
         Ok(Response::new(pb::NegativeClickReply {
             region: Some(bounding_box(region)),
+            click: click.number,
         }))
     }
 
@@ -359,6 +363,35 @@ impl Edge for EdgeService {
             .map_err(ServeError::from)?;
         Ok(Response::new(pb::OfferReply { sdp: answer }))
     }
+
+    async fn undo_click(
+        &self,
+        _: Request<pb::UndoClickRequest>,
+    ) -> Result<Response<pb::UndoClickReply>, Status> {
+        let (reply, answer) = oneshot::channel();
+        self.state
+            .pipeline
+            .command(Command::Undo(reply))
+            .map_err(ServeError::from)?;
+        let (undone, state) = answer
+            .await
+            .map_err(|_| ServeError::Stopped)?
+            .map_err(ServeError::from)?;
+        // The engine has queued the rewind: wait for its model version.
+        let version = self
+            .state
+            .pipeline
+            .training()
+            .settled()
+            .await
+            .map_err(ServeError::from)?;
+        Ok(Response::new(pb::UndoClickReply {
+            model_version: version,
+            state: engine_state(state).into(),
+            click: undone.click.number,
+            negative: undone.click.negative,
+        }))
+    }
 }
 
 impl EdgeService {
@@ -483,6 +516,8 @@ fn counters(state: &EdgeState, engine: &crate::engine::Counters) -> pb::Counters
         frames_dropped_engine: dropped_engine,
         lagged: state.lagged.load(Ordering::Relaxed),
         tracker_failures: p.counters().tracker_failures.load(Ordering::Relaxed),
+        negative_clicks: engine.negatives,
+        clicks_undone: engine.undone,
     }
 }
 

@@ -44,6 +44,11 @@ impl WeightAverage {
         })
     }
 
+    /// The share of itself the average keeps per update.
+    pub fn decay(&self) -> f64 {
+        self.decay
+    }
+
     /// Folds the variables' current values in: `avg = d avg + (1 - d) var`
     /// with `d = min(decay, (1 + n) / (2 + n))` at update `n`: the plain mean
     /// of the starting weights and every update's until that reaches the

@@ -14,5 +14,5 @@ mod state_error;
 pub mod voc;
 
 pub use adam::{Adam, AdamParams};
-pub use online::{Published, RoundNorm, Trainer};
+pub use online::{Published, Rewind, RoundNorm, Trainer};
 pub use state_error::StateError;

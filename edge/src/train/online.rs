@@ -94,6 +94,13 @@ pub struct Trainer {
     average: Option<WeightAverage>,
 }
 
+/// The trainer's state at one moment ([`Trainer::rewind_point`]).
+pub struct Rewind {
+    weights: HashMap<String, Tensor>,
+    moments: HashMap<String, Tensor>,
+    steps: u64,
+}
+
 /// How BatchNorm layers normalise during an online round.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum RoundNorm {
@@ -348,6 +355,35 @@ impl Trainer {
                 online_batch(frame, bbox, side, self.batch_augment, None, &mut self.rng)
             }
         }
+    }
+
+    /// A copy of the trainer's state now (weights, optimizer moments and
+    /// steps) to go back to with [`Trainer::rewind`]: what undoing a click
+    /// restores.
+    pub fn rewind_point(&self) -> Result<Rewind> {
+        let copy = |m: HashMap<String, Tensor>| -> Result<HashMap<String, Tensor>> {
+            m.into_iter().map(|(n, t)| Ok((n, t.copy()?))).collect()
+        };
+        Ok(Rewind {
+            weights: self.weights()?,
+            moments: copy(self.adam.moments())?,
+            steps: self.adam.steps(),
+        })
+    }
+
+    /// Goes back to the state of `point` (taken from this trainer). The
+    /// round counter keeps counting the rounds run since, and a weight
+    /// average restarts at the restored weights.
+    pub fn rewind(&mut self, point: &Rewind) -> Result<()> {
+        self.set_weights(&point.weights)
+            .map_err(candle_core::Error::wrap)?;
+        self.adam
+            .restore(point.steps, &point.moments)
+            .map_err(candle_core::Error::wrap)?;
+        if let Some(average) = &self.average {
+            self.average = Some(WeightAverage::new(&self.varmap, average.decay())?);
+        }
+        Ok(())
     }
 
     /// A detector on the trainer's own variables: it sees every later round
@@ -653,6 +689,42 @@ mod tests {
         assert!(losses[0] > 0.0, "the region's priors count: {losses:?}");
         assert!(losses[4] < losses[0], "they learn background: {losses:?}");
         assert_eq!(trainer.rounds(), 5);
+        Ok(())
+    }
+
+    #[test]
+    fn a_rewind_restores_the_weights_and_the_optimizer_to_the_bit() -> Result<()> {
+        let dev = Device::Cpu;
+        let side = SsdConfig::Tiny.input_size() as u32;
+        let frame = RgbImage::from_fn(side, side, |x, y| {
+            image::Rgb([(x * 7 % 256) as u8, (y * 3 % 256) as u8, 40])
+        });
+        let target = BBox::new(8.0, 10.0, 24.0, 20.0);
+        let values = |t: &HashMap<String, Tensor>| -> Result<Vec<(String, Vec<f32>)>> {
+            let mut v: Vec<_> = t
+                .iter()
+                .map(|(n, t)| {
+                    Ok((
+                        n.clone(),
+                        t.flatten_all()?.to_dtype(DType::F32)?.to_vec1::<f32>()?,
+                    ))
+                })
+                .collect::<Result<_>>()?;
+            v.sort_by(|a, b| a.0.cmp(&b.0));
+            Ok(v)
+        };
+        let mut trainer = Trainer::new(SsdConfig::Tiny, &dev, AdamParams::default(), 1)?;
+        trainer.round(&frame, target)?;
+        let point = trainer.rewind_point()?;
+        let (weights, moments) = (values(&trainer.weights()?)?, values(&trainer.adam().moments())?);
+        trainer.round(&frame, target)?;
+        trainer.negative_round(&frame, target, None)?;
+        assert_ne!(values(&trainer.weights()?)?, weights, "the rounds trained");
+        trainer.rewind(&point)?;
+        assert_eq!(values(&trainer.weights()?)?, weights);
+        assert_eq!(values(&trainer.adam().moments())?, moments);
+        assert_eq!(trainer.adam().steps(), 1);
+        assert_eq!(trainer.rounds(), 3, "rounds run still count");
         Ok(())
     }
 

@@ -26,7 +26,7 @@ use crate::detect::ScoredBox;
 use crate::engine::background::{Background, TrainingHandle};
 use crate::engine::live::{ClickError, Clicked, LiveEngine};
 use crate::engine::ring::Seen;
-use crate::engine::{Counters, Engine, RoundOutcome, State};
+use crate::engine::{Counters, Engine, NothingToUndo, RoundOutcome, State, Undone, UserClick};
 use crate::geometry::BBox;
 use crate::segment::Segmenter;
 use crate::source::{Frame, FrameSource};
@@ -96,8 +96,9 @@ pub struct TrainingEvent {
     pub kind: EventKind,
     /// The target's box, or the negative region.
     pub bbox: BBox,
-    /// The number of the click it descends from: clicks and negative
-    /// clicks are each numbered from 1 since the start.
+    /// The number of the click it descends from
+    /// ([`UserClick::number`]; for a tracked frame, the click that started
+    /// the track).
     pub click: u64,
 }
 
@@ -135,11 +136,12 @@ pub enum Command {
         x: f64,
         /// Row.
         y: f64,
-        /// Where the answer goes, with the click's number.
-        reply: oneshot::Sender<Result<(Clicked, u64), ClickError>>,
+        /// Where the answer goes.
+        reply: oneshot::Sender<Result<Clicked, ClickError>>,
     },
     /// "This detection is wrong": the detection under the point trains as
-    /// background in a round on its frame; answers with its box.
+    /// background in a round on its frame; answers with the click and the
+    /// detection's box.
     NegativeClick {
         /// The frame's id.
         frame: u64,
@@ -147,11 +149,14 @@ pub enum Command {
         x: f64,
         /// Row.
         y: f64,
-        /// Where the answer goes, with the negative click's number.
-        reply: oneshot::Sender<Result<(BBox, u64), ClickError>>,
+        /// Where the answer goes.
+        reply: oneshot::Sender<Result<(UserClick, BBox), ClickError>>,
     },
     /// The user says the tracker lost the target.
     StopTracking(oneshot::Sender<State>),
+    /// Take back the newest click ([`crate::engine::Engine::undo`]);
+    /// answers with it and the engine's state after.
+    Undo(oneshot::Sender<Result<(Undone, State), NothingToUndo>>),
 }
 
 /// A frame with the detector's boxes, for the engine.
@@ -258,8 +263,9 @@ impl Pipeline {
         let (input, sender, count) = (to_engine.clone(), updates.clone(), counters.clone());
         let (hub, event_sender) = (video.clone(), events.clone());
         threads.push(spawn("engine", move || {
-            // The numbers of the last click and negative click.
-            let (mut clicks, mut negatives) = (0, 0);
+            // The click whose track the tracked rounds belong to (the
+            // engine's own: only a click starts the tracker).
+            let mut track_of = 0;
             // No event stream is not an error.
             let event = |frame: &Frame, kind, bbox, click| {
                 let frame = frame.clone();
@@ -278,31 +284,32 @@ impl Pipeline {
                         hub.publish(frame.id, frame.timestamp, frame.image.clone(), overlay(&update));
                         // Only a tracked frame starts a round without a click.
                         if let RoundOutcome::Started(target) = update.round {
-                            event(frame, EventKind::Track, target, clicks);
+                            event(frame, EventKind::Track, target, track_of);
                         }
                         // No subscriber is not an error.
                         let _ = sender.send(Arc::new(update));
                     }
                     Item::Command(Command::Click { frame, x, y, reply }) => {
-                        let clicked = live.click(frame, x, y).map(|clicked| {
-                            clicks += 1;
+                        let clicked = live.click(frame, x, y).inspect(|clicked| {
+                            track_of = clicked.click;
                             if let RoundOutcome::Started(b) | RoundOutcome::Held(b) = clicked.step.round {
                                 if let Ok(seen) = live.ring().get(frame) {
-                                    event(&seen.frame, EventKind::Click, b, clicks);
+                                    event(&seen.frame, EventKind::Click, b, clicked.click);
                                 }
                             }
-                            (clicked, clicks)
                         });
                         let _ = reply.send(clicked);
                     }
                     Item::Command(Command::NegativeClick { frame, x, y, reply }) => {
-                        let found = live.detection_at(frame, x, y).map(|(seen, region)| {
-                            live.engine().runner().unlearn(&seen.frame.image, region);
-                            negatives += 1;
-                            event(&seen.frame, EventKind::Negative, region, negatives);
-                            (region, negatives)
+                        let rejected = live.negative_click(frame, x, y).inspect(|(click, region)| {
+                            if let Ok(seen) = live.ring().get(frame) {
+                                event(&seen.frame, EventKind::Negative, *region, click.number);
+                            }
                         });
-                        let _ = reply.send(found);
+                        let _ = reply.send(rejected);
+                    }
+                    Item::Command(Command::Undo(reply)) => {
+                        let _ = reply.send(live.undo().map(|undone| (undone, live.engine().state())));
                     }
                     Item::Command(Command::StopTracking(reply)) => {
                         live.stop_tracking();

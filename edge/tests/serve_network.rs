@@ -49,7 +49,7 @@ fn render(phase: Phase, frames: usize, dir: &Path) -> Sequence {
 
 /// A server process, killed when dropped.
 struct Edge {
-    _child: tokio::process::Child,
+    child: tokio::process::Child,
     url: String,
 }
 
@@ -74,9 +74,23 @@ impl Edge {
             .strip_prefix("listening on ")
             .expect("a `listening on ADDR` line");
         Edge {
-            _child: child,
+            child,
             url: format!("http://{addr}"),
         }
+    }
+
+    /// Sends the server SIGTERM and waits for it to exit.
+    async fn terminate(mut self) -> std::process::ExitStatus {
+        let pid = self.child.id().expect("the server is running");
+        let sent = std::process::Command::new("kill")
+            .args(["-TERM", &pid.to_string()])
+            .status()
+            .unwrap();
+        assert!(sent.success());
+        timeout(STARTUP, self.child.wait())
+            .await
+            .expect("the server did not exit in time")
+            .unwrap()
     }
 
     async fn client(&self) -> EdgeClient<Channel> {
@@ -733,4 +747,23 @@ async fn an_undo_takes_back_the_click_its_track_and_its_rounds() {
     assert_eq!(status.state, pb::EngineState::Waiting as i32);
     let again = within(client.undo_click(pb::UndoClickRequest {})).await;
     assert_eq!(again.unwrap_err().code(), Code::FailedPrecondition, "undone once");
+}
+
+#[tokio::test]
+async fn sigterm_shuts_the_server_down_gracefully() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("seq");
+    render(Phase::Train, 8, &dir);
+    let edge = Edge::start(&["--source", dir.to_str().unwrap()]).await;
+    let mut client = edge.client().await;
+    let mut updates = within(client.subscribe(pb::SubscribeRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    within(updates.next()).await.unwrap().unwrap();
+    let status = edge.terminate().await;
+    // Killed by the signal, it would have no exit code.
+    assert_eq!(status.code(), Some(0), "{status:?}");
+    // The open stream was ended, not left hanging.
+    within(async { while let Some(Ok(_)) = updates.next().await {} }).await;
 }

@@ -1,7 +1,8 @@
 //! `clickbait-edge serve [--listen ADDR] [--source SPEC] [--fps F] [--token T]
 //! [--name NAME] [--max-viewers N]`: the live edge server (gRPC,
 //! `clickbait.v1.Edge`, with WebRTC video signalled through its `Offer`), until
-//! Ctrl-C. Prints `listening on ADDR` on stdout once it accepts calls.
+//! Ctrl-C or SIGTERM. Prints `listening on ADDR` on stdout once it accepts
+//! calls.
 
 use anyhow::Context;
 use clickbait_edge::serve::{self, service, Options, Shutdown};
@@ -9,6 +10,7 @@ use clickbait_edge::source::SourceSpec;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
+use tokio::signal::unix::{signal, SignalKind};
 
 /// Arguments of `serve`.
 #[derive(clap::Args)]
@@ -62,7 +64,7 @@ pub struct Args {
     max_viewers: usize,
 }
 
-/// Runs the server until Ctrl-C.
+/// Runs the server until Ctrl-C or SIGTERM.
 pub fn run(args: Args) -> anyhow::Result<()> {
     serve::auth::check_listen(args.listen, args.token.as_deref())?;
     let source: SourceSpec = args.source.parse()?;
@@ -93,6 +95,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let (listener, local) = service::bind(args.listen)
             .await
             .with_context(|| format!("listening on {}", args.listen))?;
+        // Before the line that says it serves: a SIGTERM from then on
+        // shuts down gracefully rather than killing the process.
+        let mut terminate = signal(SignalKind::terminate()).context("listening for SIGTERM")?;
         println!("listening on {local}");
         let server = service::serve(
             started.state.clone(),
@@ -105,7 +110,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut server = std::pin::pin!(server);
         tokio::select! {
             result = &mut server => return result.context("serving"),
-            _ = tokio::signal::ctrl_c() => {}
+            interrupted = tokio::signal::ctrl_c() => interrupted.context("listening for Ctrl-C")?,
+            _ = terminate.recv() => {}
         }
         // Graceful: streams end, calls in flight finish, then the threads stop.
         eprintln!("serve: shutting down");

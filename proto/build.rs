@@ -14,6 +14,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let fds = protox::compile(PROTOS, ["proto"])?;
     let out = PathBuf::from(std::env::var("OUT_DIR")?);
     std::fs::write(out.join("clickbait_descriptor.bin"), fds.encode_to_vec())?;
-    tonic_prost_build::configure().compile_fds(fds)?;
+    // Counters serialise as they are, for benchmark reports in JSON.
+    tonic_prost_build::configure()
+        .type_attribute(".clickbait.v1.Counters", "#[derive(serde::Serialize)]")
+        .compile_fds(fds)?;
     Ok(())
 }

@@ -94,7 +94,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "rss_mib_start": measured.rss_start,
         "rss_mib_end": rss_mib(),
         "train_threads": args.train_threads,
-        "counters": format!("{:?}", measured.counters),
+        "counters": measured.counters,
     });
     if args.json {
         super::print_json(&json)

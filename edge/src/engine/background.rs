@@ -18,7 +18,8 @@
 //! ([`RoundRunner::forget`]) drops its waiting rounds at once and, next
 //! thing on the worker, goes back to the state before it and publishes it
 //! as a new model version ([`TrainingHandle::settled`] answers with it).
-//! A reset or a load starts that history afresh.
+//! A reset or a load starts that history afresh (and the trainer's hard
+//! negatives with it).
 
 use super::RoundRunner;
 use crate::detect::ScoredBox;
@@ -103,7 +104,8 @@ enum Command {
     Load(HashMap<String, candle_core::Tensor>, Reply<u64>),
     /// A copy of the published weights and the rounds behind them.
     Weights(Reply<(HashMap<String, candle_core::Tensor>, u64)>),
-    /// Back to the state before this click, if one is kept.
+    /// Back to the state before this click, if one is kept, without the
+    /// hard negatives of it and later clicks.
     Rewind(u64),
     /// The version published once every earlier command is done (or why
     /// the last rewind failed).
@@ -381,7 +383,9 @@ fn work(
                     }
                     let loss = match job.lesson {
                         Lesson::Object(target) => trainer.round(&job.frame, target)?,
-                        Lesson::Background(region) => trainer.negative_round(&job.frame, region, None)?,
+                        Lesson::Background(region) => {
+                            trainer.negative_round(&job.frame, region, None, job.click)?
+                        }
                     };
                     Ok((loss, shared.published.publish(trainer.snapshot()?)))
                 });
@@ -419,6 +423,7 @@ fn work(
                 let _ = reply.send(replace(shared, &mut trainer, pool, loaded));
             }
             Next::Command(Command::Rewind(click)) => {
+                trainer.forget_negatives(click);
                 // The first state kept from `click` on is the one before it.
                 let first = points.iter().position(|p| p.0 >= click);
                 if let Some((_, point)) = first.and_then(|i| {

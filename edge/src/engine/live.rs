@@ -48,7 +48,7 @@ pub enum ClickError {
 }
 
 /// What a click did.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Debug)]
 pub struct Clicked {
     /// The engine's step on the clicked frame.
     pub step: Step,
@@ -88,7 +88,7 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> LiveEngine<S, T, R> {
 
     /// Feeds `seen`, the newest frame (its id above every earlier one's),
     /// without user input, and keeps it in the ring.
-    pub fn push(&mut self, seen: Seen) -> Result<Step, EngineError> {
+    pub fn push(&mut self, seen: Seen) -> Step {
         let step = self.engine.advance(&seen.frame.image);
         self.ring.push(seen);
         step
@@ -115,7 +115,7 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> LiveEngine<S, T, R> {
         };
         let mut caught_up = 0;
         for later in self.ring.after(id)? {
-            if self.engine.advance(&later.frame.image).is_err() {
+            if self.engine.advance(&later.frame.image).error.is_some() {
                 break;
             }
             caught_up += 1;

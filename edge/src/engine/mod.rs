@@ -106,10 +106,14 @@ pub enum RoundOutcome {
     /// A round was due but the detector already finds the target
     /// ([`SkipKnown`]).
     Skipped,
+    /// A round was due but a part failed on the way ([`Step::error`]).
+    Failed,
 }
 
-/// The engine's answer for one frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// The engine's answer for one frame. A part that fails on the frame (the
+/// segmenter on a tracked box, the detector, the round runner) is reported
+/// in `error`; the tracker's result stands beside it.
+#[derive(Debug)]
 pub struct Step {
     /// The tracker on this frame: on an annotation the box it was started
     /// from (or why it refused it), otherwise its update (or the box it
@@ -120,9 +124,21 @@ pub struct Step {
     pub reacquired: bool,
     /// The frame's training event.
     pub round: RoundOutcome,
+    /// Why a part failed on this frame, if one did.
+    pub error: Option<EngineError>,
 }
 
 impl Step {
+    /// The step of a frame the tracker did not run on.
+    fn untracked() -> Self {
+        Self {
+            tracker: None,
+            reacquired: false,
+            round: RoundOutcome::NoEvent,
+            error: None,
+        }
+    }
+
     /// True when a round started on this frame.
     pub fn trained(&self) -> bool {
         matches!(self.round, RoundOutcome::Started(_))
@@ -178,10 +194,10 @@ pub struct Counters {
     pub undone: u64,
 }
 
-/// Why the engine could not handle a frame. A click the segmenter refuses
-/// changes nothing; when a round (or a tracked frame's segmentation) fails,
-/// the frame still counts and the tracker keeps, or has just taken, the
-/// target.
+/// Why a part of the engine failed. A click the segmenter refuses changes
+/// nothing ([`Engine::annotate`] answers with the error); any other failure
+/// is reported in the frame's [`Step`]: the frame still counts and the
+/// tracker keeps, or has just taken, the target.
 #[derive(Debug, thiserror::Error)]
 pub enum EngineError {
     /// The segmenter refused a click.
@@ -275,7 +291,8 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
     /// `frame` with the user's `annotation` on it: the target's box (from
     /// the segmenter for a click), the tracker started on it (on the
     /// click's tight box with [`Extensions::tight_start`]), and a round on
-    /// it.
+    /// it. Only the segmenter refusing the click is an error here; a round
+    /// that fails is in the step.
     pub fn annotate(&mut self, frame: &Arc<RgbImage>, annotation: Annotation) -> Result<Step, EngineError> {
         let (target, start) = match annotation {
             Annotation::Click { x, y } => {
@@ -302,77 +319,101 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
             Some(Ok(_)) => State::Tracking,
             _ => State::Waiting,
         };
+        let (round, error) = match self.clicked_round(frame, target, click) {
+            Ok(round) => (round, None),
+            Err(e) => (RoundOutcome::Failed, Some(e)),
+        };
+        Ok(Step {
+            tracker,
+            reacquired: false,
+            round,
+            error,
+        })
+    }
+
+    /// The round of user click `click` on `frame`: held for the running
+    /// round where the runner keeps one, else started or dropped.
+    fn clicked_round(
+        &mut self,
+        frame: &Arc<RgbImage>,
+        target: BBox,
+        click: u64,
+    ) -> Result<RoundOutcome, EngineError> {
         let idle = self.runner.is_idle();
-        let round = if self
+        if self
             .runner
             .hold_round(frame, target, click)
             .map_err(EngineError::Round)?
         {
             if idle {
                 self.counters.rounds += 1;
-                RoundOutcome::Started(target)
+                Ok(RoundOutcome::Started(target))
             } else {
                 self.counters.held += 1;
-                RoundOutcome::Held(target)
+                Ok(RoundOutcome::Held(target))
             }
         } else if idle {
-            self.start_round(frame, target, click)?
+            self.start_round(frame, target, click)
         } else {
-            self.drop_event()
-        };
-        Ok(Step {
-            tracker,
-            reacquired: false,
-            round,
-        })
+            Ok(self.drop_event())
+        }
     }
 
     /// `frame` without user input: while tracking, the tracker follows the
     /// target and, where it holds it, the centre of its box (of the part in
     /// the frame) is a new click, segmented and trained on.
-    pub fn advance(&mut self, frame: &Arc<RgbImage>) -> Result<Step, EngineError> {
+    /// A part that fails on the frame is in the step's `error`, beside the
+    /// tracker's box.
+    pub fn advance(&mut self, frame: &Arc<RgbImage>) -> Step {
         self.counters.frames += 1;
-        let idle = Step {
-            tracker: None,
-            reacquired: false,
-            round: RoundOutcome::NoEvent,
-        };
+        let mut step = Step::untracked();
         let (State::Tracking, Some(tracker)) = (self.state, self.tracker.as_mut()) else {
-            return Ok(idle);
+            return step;
         };
         let (w, h) = (frame.width() as f64, frame.height() as f64);
         let update = tracker.update(frame);
-        let visible = update.and_then(|b| b.clip(w, h).ok_or(TrackFailure::LeftFrame));
-        let (tracked, visible, reacquired) = match visible {
-            Ok(visible) => (update, visible, false),
-            Err(failure) => match self.reacquire(frame)? {
-                Some(found) => (Ok(found), found, true),
-                None => {
+        let visible = match update.and_then(|b| b.clip(w, h).ok_or(TrackFailure::LeftFrame)) {
+            Ok(visible) => {
+                step.tracker = Some(update);
+                visible
+            }
+            Err(failure) => {
+                let found = self.reacquire(frame).unwrap_or_else(|e| {
+                    step.error = Some(e);
+                    None
+                });
+                let Some(found) = found else {
                     self.state = State::Waiting;
-                    return Ok(Step {
-                        tracker: Some(Err(failure)),
-                        ..idle
-                    });
-                }
-            },
+                    step.tracker = Some(Err(failure));
+                    return step;
+                };
+                step.tracker = Some(Ok(found));
+                step.reacquired = true;
+                found
+            }
         };
         self.last = Some(visible);
-        let round = if self.runner.is_idle() {
-            let target = self.segment(frame, visible.center())?.train;
-            if self.known(frame, target)? {
-                self.counters.skipped += 1;
-                RoundOutcome::Skipped
-            } else {
-                self.start_round(frame, target, self.track_of)?
-            }
+        step.round = if self.runner.is_idle() {
+            self.tracked_round(frame, visible).unwrap_or_else(|e| {
+                step.error = Some(e);
+                RoundOutcome::Failed
+            })
         } else {
             self.drop_event()
         };
-        Ok(Step {
-            tracker: Some(tracked),
-            reacquired,
-            round,
-        })
+        step
+    }
+
+    /// The round of a tracked frame whose target is `visible`: a click at
+    /// its centre, segmented, unless the detector already finds it.
+    fn tracked_round(&mut self, frame: &Arc<RgbImage>, visible: BBox) -> Result<RoundOutcome, EngineError> {
+        let target = self.segment(frame, visible.center())?.train;
+        if self.known(frame, target)? {
+            self.counters.skipped += 1;
+            Ok(RoundOutcome::Skipped)
+        } else {
+            self.start_round(frame, target, self.track_of)
+        }
     }
 
     /// With [`Reacquire`] on: the detector's box for the target lost on

@@ -89,13 +89,16 @@ impl RoundRunner for Trainer {
         self.round(frame, target).map(drop)
     }
 
-    fn unlearn(&mut self, frame: &Arc<RgbImage>, region: BBox, _: u64) -> candle_core::Result<()> {
-        self.negative_round(frame, region, None).map(drop)
+    fn unlearn(&mut self, frame: &Arc<RgbImage>, region: BBox, click: u64) -> candle_core::Result<()> {
+        self.negative_round(frame, region, None, click).map(drop)
     }
 
-    /// Nothing waits in a synchronous trainer, and it keeps no earlier
-    /// states: its rounds stay in the weights (the benchmark never undoes).
-    fn forget(&mut self, _: u64) {}
+    /// Nothing waits in a synchronous trainer and it keeps no earlier
+    /// states, so its rounds stay in the weights (the benchmark never
+    /// undoes); the clicks' hard negatives go.
+    fn forget(&mut self, click: u64) {
+        self.forget_negatives(click);
+    }
 
     fn detect(&self, frame: &RgbImage) -> candle_core::Result<Vec<ScoredBox>> {
         self.live_detector().detect(frame)

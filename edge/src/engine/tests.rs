@@ -9,14 +9,19 @@ use std::collections::VecDeque;
 
 const SIDE: u32 = 64;
 
-/// Boxes a 10 x 10 square around each click and remembers the clicks.
+/// Boxes a 10 x 10 square around each click and remembers the clicks;
+/// its network "fails" while `broken`.
 #[derive(Default)]
 struct SquareSegmenter {
     clicks: RefCell<Vec<(f64, f64)>>,
+    broken: std::cell::Cell<bool>,
 }
 
 impl ClickSegmenter for SquareSegmenter {
     fn click_boxes(&self, frame: &RgbImage, click: (f64, f64)) -> Result<ClickBoxes, SegmentError> {
+        if self.broken.get() {
+            return Err(SegmentError::Tensor(candle_core::Error::Msg("no memory".into())));
+        }
         let (width, height) = frame.dimensions();
         if !(0.0..width as f64).contains(&click.0) || !(0.0..height as f64).contains(&click.1) {
             return Err(SegmentError::OutsideFrame {
@@ -68,6 +73,7 @@ struct RecordingRunner {
     owners: Vec<u64>,
     negatives: Vec<(BBox, u64)>,
     forgotten: Vec<u64>,
+    detect_fails: bool,
     detections: Vec<ScoredBox>,
     detect_calls: std::cell::Cell<usize>,
 }
@@ -100,6 +106,9 @@ impl RoundRunner for RecordingRunner {
 
     fn detect(&self, _: &RgbImage) -> candle_core::Result<Vec<ScoredBox>> {
         self.detect_calls.set(self.detect_calls.get() + 1);
+        if self.detect_fails {
+            candle_core::bail!("detector gone");
+        }
         Ok(self.detections.clone())
     }
 }
@@ -128,7 +137,7 @@ const CLICK: Annotation = Annotation::Click { x: 20.0, y: 30.0 };
 fn waiting_frames_do_nothing() {
     let seg = SquareSegmenter::default();
     let mut e = engine(&seg, &[]);
-    let step = e.advance(&frame()).unwrap();
+    let step = e.advance(&frame());
     assert_eq!(step.tracker, None);
     assert_eq!(step.round, RoundOutcome::NoEvent);
     assert!(!step.trained());
@@ -186,7 +195,7 @@ fn a_refused_init_still_trains_but_waits() {
     assert!(step.trained());
     assert_eq!(e.state(), State::Waiting);
     // Waiting: the next frame does not touch the tracker.
-    assert_eq!(e.advance(&frame()).unwrap().tracker, None);
+    assert_eq!(e.advance(&frame()).tracker, None);
 }
 
 #[test]
@@ -195,7 +204,7 @@ fn a_held_target_becomes_a_new_click_at_the_tracked_centre() {
     let tracked = BBox::new(30.0, 20.0, 16.0, 8.0);
     let mut e = engine(&seg, &[Ok(tracked)]);
     e.annotate(&frame(), CLICK).unwrap();
-    let step = e.advance(&frame()).unwrap();
+    let step = e.advance(&frame());
     assert_eq!(step.tracker, Some(Ok(tracked)));
     assert_eq!(seg.clicks.borrow()[1], (38.0, 24.0));
     let segmented = BBox::from_center(38.0, 24.0, 10.0, 10.0);
@@ -211,7 +220,7 @@ fn a_box_partly_off_the_frame_clicks_its_visible_centre() {
     let tracked = BBox::new(54.0, 10.0, 20.0, 10.0); // 10 of 20 columns inside
     let mut e = engine(&seg, &[Ok(tracked)]);
     e.annotate(&frame(), CLICK).unwrap();
-    e.advance(&frame()).unwrap();
+    e.advance(&frame());
     assert_eq!(seg.clicks.borrow()[1], (59.0, 15.0));
 }
 
@@ -221,19 +230,15 @@ fn a_lost_target_waits_for_the_user() {
     let outside = BBox::new(70.0, 10.0, 10.0, 10.0);
     let mut e = engine(&seg, &[Err(TrackFailure::NoPoints), Ok(outside)]);
     e.annotate(&frame(), CLICK).unwrap();
-    let step = e.advance(&frame()).unwrap();
+    let step = e.advance(&frame());
     assert_eq!(step.tracker, Some(Err(TrackFailure::NoPoints)));
     assert_eq!(step.round, RoundOutcome::NoEvent);
     assert_eq!(e.state(), State::Waiting);
-    assert_eq!(
-        e.advance(&frame()).unwrap().tracker,
-        None,
-        "no update while waiting"
-    );
+    assert_eq!(e.advance(&frame()).tracker, None, "no update while waiting");
 
     // A box with no pixel in the frame is a failure too.
     e.annotate(&frame(), CLICK).unwrap();
-    let step = e.advance(&frame()).unwrap();
+    let step = e.advance(&frame());
     assert_eq!(step.tracker, Some(Err(TrackFailure::LeftFrame)));
     assert_eq!(e.state(), State::Waiting);
     assert_eq!(e.runner().rounds.len(), 2, "only the two clicks trained");
@@ -246,7 +251,7 @@ fn the_user_can_stop_a_wrong_track() {
     e.annotate(&frame(), CLICK).unwrap();
     e.stop_tracking();
     assert_eq!(e.state(), State::Waiting);
-    assert_eq!(e.advance(&frame()).unwrap().tracker, None);
+    assert_eq!(e.advance(&frame()).tracker, None);
 }
 
 #[test]
@@ -256,7 +261,7 @@ fn a_busy_runner_drops_events_but_the_tracker_sees_every_frame() {
     let mut e = engine(&seg, &[Ok(tracked), Ok(tracked)]);
     e.annotate(&frame(), CLICK).unwrap();
     e.runner.busy = true;
-    let step = e.advance(&frame()).unwrap();
+    let step = e.advance(&frame());
     assert_eq!(step.tracker, Some(Ok(tracked)));
     assert_eq!(step.round, RoundOutcome::Dropped);
     assert_eq!(seg.clicks.borrow().len(), 1, "a dropped frame is not segmented");
@@ -266,7 +271,7 @@ fn a_busy_runner_drops_events_but_the_tracker_sees_every_frame() {
     assert_eq!(tracker(&e).inits.len(), 2);
     assert_eq!(e.state(), State::Tracking);
     e.runner.busy = false;
-    assert!(e.advance(&frame()).unwrap().trained());
+    assert!(e.advance(&frame()).trained());
     assert_eq!(
         e.counters(),
         Counters {
@@ -287,7 +292,7 @@ fn without_a_tracker_only_the_user_trains() {
     assert_eq!(step.tracker, None);
     assert!(step.trained());
     assert_eq!(e.state(), State::Waiting);
-    assert_eq!(e.advance(&frame()).unwrap().round, RoundOutcome::NoEvent);
+    assert_eq!(e.advance(&frame()).round, RoundOutcome::NoEvent);
     assert_eq!(e.runner().rounds.len(), 1);
 }
 
@@ -305,10 +310,69 @@ fn a_refused_click_changes_nothing_and_round_errors_surface() {
     assert_eq!((e.state(), e.counters()), (State::Waiting, Counters::default()));
     assert!(tracker(&e).inits.is_empty());
 
+    // A round that fails is in the step, beside the tracker it started.
     e.runner.fail = true;
-    let err = e.annotate(&frame(), CLICK).unwrap_err();
+    let step = e.annotate(&frame(), CLICK).unwrap();
+    let err = step.error.expect("the round's failure");
     assert!(err.to_string().contains("training round: out of memory"), "{err}");
+    assert_eq!(step.round, RoundOutcome::Failed);
+    assert_eq!(step.tracker, Some(Ok(BBox::from_center(20.0, 30.0, 10.0, 10.0))));
+    assert_eq!(e.state(), State::Tracking);
     assert_eq!(e.counters().rounds, 0);
+}
+
+#[test]
+fn a_part_failing_on_a_tracked_frame_never_replaces_the_trackers_box() {
+    let seg = SquareSegmenter::default();
+    let tracked = BBox::new(30.0, 20.0, 16.0, 8.0);
+    let mut e = engine(&seg, &[Ok(tracked), Ok(tracked), Ok(tracked)]);
+    e.annotate(&frame(), CLICK).unwrap();
+    // The segmenter fails on the tracked box's centre.
+    seg.broken.set(true);
+    let step = e.advance(&frame());
+    assert_eq!(step.tracker, Some(Ok(tracked)));
+    assert_eq!(step.round, RoundOutcome::Failed);
+    assert!(
+        matches!(step.error, Some(EngineError::Segment { .. })),
+        "{:?}",
+        step.error
+    );
+    assert_eq!(e.state(), State::Tracking, "the track goes on");
+    // The round runner fails.
+    seg.broken.set(false);
+    e.runner.fail = true;
+    let step = e.advance(&frame());
+    assert_eq!(step.tracker, Some(Ok(tracked)));
+    assert!(
+        matches!(step.error, Some(EngineError::Round(_))),
+        "{:?}",
+        step.error
+    );
+    // And the next frame trains again.
+    e.runner.fail = false;
+    let step = e.advance(&frame());
+    assert!(step.trained() && step.error.is_none());
+    assert_eq!(e.counters().rounds, 2);
+}
+
+#[test]
+fn a_detector_failing_while_reacquiring_is_reported_with_the_lost_track() {
+    let seg = SquareSegmenter::default();
+    let reacquire = Extensions {
+        reacquire: Some(Reacquire::default()),
+        ..Extensions::default()
+    };
+    let mut e = extended(&seg, &[Err(TrackFailure::NoPoints)], reacquire, &[]);
+    e.annotate(&frame(), CLICK).unwrap();
+    e.runner.detect_fails = true;
+    let step = e.advance(&frame());
+    assert_eq!(step.tracker, Some(Err(TrackFailure::NoPoints)));
+    assert!(
+        matches!(step.error, Some(EngineError::Detect(_))),
+        "{:?}",
+        step.error
+    );
+    assert_eq!(e.state(), State::Waiting);
 }
 
 #[test]
@@ -317,8 +381,8 @@ fn the_paper_engine_never_asks_the_detector() {
     let tracked = BBox::new(30.0, 20.0, 16.0, 8.0);
     let mut e = engine(&seg, &[Ok(tracked), Err(TrackFailure::NoPoints)]);
     e.annotate(&frame(), CLICK).unwrap();
-    e.advance(&frame()).unwrap();
-    e.advance(&frame()).unwrap();
+    e.advance(&frame());
+    e.advance(&frame());
     assert_eq!(e.runner().detect_calls.get(), 0);
 }
 
@@ -361,7 +425,7 @@ fn a_lost_target_the_detector_finds_restarts_the_tracker_without_a_click() {
     ];
     let mut e = extended(&seg, &[Err(TrackFailure::NoPoints)], reacquire, &detections);
     e.annotate(&frame(), CLICK).unwrap();
-    let step = e.advance(&frame()).unwrap();
+    let step = e.advance(&frame());
     assert!(step.reacquired);
     assert_eq!(step.tracker, Some(Ok(found)));
     assert_eq!(tracker(&e).inits[1], found, "restarted on the near box");
@@ -378,7 +442,7 @@ fn a_lost_target_the_detector_finds_restarts_the_tracker_without_a_click() {
     // Nothing confident nearby: wait for the user as the paper does.
     let mut e = extended(&seg, &[Err(TrackFailure::NoPoints)], reacquire, &detections[..1]);
     e.annotate(&frame(), CLICK).unwrap();
-    let step = e.advance(&frame()).unwrap();
+    let step = e.advance(&frame());
     assert!(!step.reacquired);
     assert_eq!(step.tracker, Some(Err(TrackFailure::NoPoints)));
     assert_eq!(e.state(), State::Waiting);
@@ -400,7 +464,7 @@ fn a_tracked_frame_the_detector_already_gets_right_skips_its_round() {
     let mut e = extended(&seg, &[Ok(tracked)], skip, &detections);
     // The user's own click always trains.
     e.annotate(&frame(), Annotation::Box(segmented)).unwrap();
-    let step = e.advance(&frame()).unwrap();
+    let step = e.advance(&frame());
     assert_eq!(step.round, RoundOutcome::Skipped);
     assert!(!step.trained());
     assert_eq!(e.state(), State::Tracking);
@@ -410,7 +474,7 @@ fn a_tracked_frame_the_detector_already_gets_right_skips_its_round() {
     // A target it misses trains.
     let mut e = extended(&seg, &[Ok(tracked)], skip, &[]);
     e.annotate(&frame(), CLICK).unwrap();
-    assert!(e.advance(&frame()).unwrap().trained());
+    assert!(e.advance(&frame()).trained());
 }
 
 #[test]
@@ -431,7 +495,7 @@ fn a_tight_start_tracks_from_the_tight_box_and_trains_on_the_paper_box() {
     assert_eq!(step.tracker, Some(Ok(start)));
     assert_eq!(step.round, RoundOutcome::Started(train));
     // A tracked frame trains on the paper's box at the tracked centre too.
-    e.advance(&frame()).unwrap();
+    e.advance(&frame());
     let (cx, cy) = tracked.center();
     assert_eq!(e.runner().rounds, [train, BBox::from_center(cx, cy, 10.0, 10.0)]);
     // A drawn box is both.
@@ -446,7 +510,7 @@ fn clicks_of_both_kinds_share_one_numbering_and_rounds_belong_to_their_click() {
     let tracked = BBox::new(30.0, 20.0, 16.0, 8.0);
     let mut e = engine(&seg, &[Ok(tracked), Ok(tracked)]);
     e.annotate(&frame(), CLICK).unwrap();
-    e.advance(&frame()).unwrap();
+    e.advance(&frame());
     let wrong = BBox::new(1.0, 2.0, 5.0, 5.0);
     let negative = e.reject(&frame(), wrong).unwrap();
     assert_eq!(
@@ -457,7 +521,7 @@ fn clicks_of_both_kinds_share_one_numbering_and_rounds_belong_to_their_click() {
         }
     );
     // The track of click 1 goes on after the negative click 2.
-    e.advance(&frame()).unwrap();
+    e.advance(&frame());
     assert_eq!(e.runner().owners, [1, 1, 1]);
     assert_eq!(e.runner().negatives, [(wrong, 2)]);
     assert_eq!(e.clicks(), 2);
@@ -486,13 +550,13 @@ fn undo_takes_back_the_newest_click_and_stops_its_track() {
         }
     );
     assert_eq!(e.state(), State::Tracking);
-    assert!(e.advance(&frame()).unwrap().trained());
+    assert!(e.advance(&frame()).trained());
     // Then click 1, whose track stops: no more rounds until a new click.
     let undone = e.undo().unwrap();
     assert_eq!(undone.click.number, 1);
     assert!(undone.stopped);
     assert_eq!(e.state(), State::Waiting);
-    assert_eq!(e.advance(&frame()).unwrap().round, RoundOutcome::NoEvent);
+    assert_eq!(e.advance(&frame()).round, RoundOutcome::NoEvent);
     assert_eq!(e.runner().forgotten, [2, 1]);
     assert_eq!(e.undo(), Err(NothingToUndo), "each click is undone once");
     assert_eq!(e.counters().undone, 2);

@@ -37,6 +37,11 @@ pub const MAX_STREAMS: usize = 32;
 /// Reports a report stream may fall behind before it skips the oldest.
 const BROADCAST_REPORTS: usize = 64;
 
+/// Negative clicks whose regions the live trainer keeps as hard negatives,
+/// one added to every later round's batch (a fifth image: about a quarter
+/// more time per round once there is one).
+pub const HARD_NEGATIVES: usize = 8;
+
 /// What the training side reports.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Report {
@@ -208,13 +213,15 @@ pub fn start(options: &Options, shutdown: Shutdown) -> Result<Started, StartErro
     let adam = crate::train::AdamParams::default();
     let dir = options.models.as_deref();
     let detector = WeightsSource::find(dir, DETECTOR_FILE);
-    let trainer = models::load_trainer(&detector, &device, adam, options.seed)?;
+    let trainer =
+        models::load_trainer(&detector, &device, adam, options.seed)?.with_hard_negatives(HARD_NEGATIVES);
     let segmenter = models::load_segmenter(&WeightsSource::find(dir, SEGMENTER_FILE), &device)?;
     let frame_size = source.size();
     let (model, shapes) = (trainer.config(), trainer.shapes());
     let start = crate::toot::StartingWeights::of(&trainer, adam)?;
     let seed = options.seed;
-    let fresh: crate::engine::background::FreshTrainer = Box::new(move || start.trainer(seed));
+    let fresh: crate::engine::background::FreshTrainer =
+        Box::new(move || Ok(start.trainer(seed)?.with_hard_negatives(HARD_NEGATIVES)));
     let published = Arc::new(crate::train::Published::new(trainer.snapshot()?));
     let reports = report_channel();
     let on_round = {

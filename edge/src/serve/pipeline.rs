@@ -61,6 +61,9 @@ pub struct Update {
     pub state: State,
     /// Whether the frame started a round.
     pub trained: bool,
+    /// Why a part of the engine failed on the frame (the tracker's box
+    /// stands), if one did.
+    pub error: Option<String>,
     /// The engine's totals after the frame.
     pub engine: Counters,
 }
@@ -83,7 +86,7 @@ pub struct PipelineCounters {
     pub captured: AtomicU64,
     /// Frames the detector failed on (they go on without boxes).
     pub detect_errors: AtomicU64,
-    /// Frames the engine failed on.
+    /// Frames a part of the engine failed on.
     pub engine_errors: AtomicU64,
     /// Tracker failures.
     pub tracker_failures: AtomicU64,
@@ -325,20 +328,15 @@ fn step(
     version: u64,
     count: &PipelineCounters,
 ) -> Update {
-    let result = live.push(seen.clone());
-    let step = result.unwrap_or_else(|e| {
+    let step = live.push(seen.clone());
+    if let Some(e) = &step.error {
         if count.engine_errors.fetch_add(1, Ordering::Relaxed) == 0 {
             eprintln!(
-                "serve: the engine failed on frame {} (reported once): {e}",
+                "serve: a part of the engine failed on frame {} (reported once, and in every update): {e}",
                 seen.frame.id
             );
         }
-        crate::engine::Step {
-            tracker: None,
-            reacquired: false,
-            round: crate::engine::RoundOutcome::NoEvent,
-        }
-    });
+    }
     if matches!(step.tracker, Some(Err(_))) {
         count.tracker_failures.fetch_add(1, Ordering::Relaxed);
     }
@@ -348,6 +346,7 @@ fn step(
         tracker: step.tracker,
         state: live.engine().state(),
         trained: step.trained(),
+        error: step.error.map(|e| e.to_string()),
         engine: live.engine().counters(),
     }
 }

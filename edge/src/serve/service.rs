@@ -135,26 +135,22 @@ impl Edge for EdgeService {
     async fn click(&self, request: Request<pb::ClickRequest>) -> Result<Response<pb::ClickReply>, Status> {
         let pb::ClickRequest { frame_id, x, y } = request.into_inner();
         check_point(x, y)?;
-        let (reply, answer) = oneshot::channel();
-        self.state
-            .pipeline
-            .command(Command::Click {
+        let Clicked {
+            step, target, click, ..
+        } = self
+            .ask(|reply| Command::Click {
                 frame: frame_id,
                 x,
                 y,
                 reply,
             })
-            .map_err(ServeError::from)?;
-        let Clicked {
-            step, target, click, ..
-        } = answer
-            .await
-            .map_err(|_| ServeError::Stopped)?
+            .await?
             .map_err(ServeError::from)?;
         let round = match step.round {
             RoundOutcome::Started(_) => "started",
             RoundOutcome::Held(_) => "queued",
             RoundOutcome::Dropped | RoundOutcome::Skipped | RoundOutcome::NoEvent => "dropped",
+            RoundOutcome::Failed => "failed",
         };
         let state = match step.tracker {
             Some(Ok(_)) => State::Tracking,
@@ -174,19 +170,14 @@ impl Edge for EdgeService {
     ) -> Result<Response<pb::NegativeClickReply>, Status> {
         let pb::ClickRequest { frame_id, x, y } = request.into_inner();
         check_point(x, y)?;
-        let (reply, answer) = oneshot::channel();
-        self.state
-            .pipeline
-            .command(Command::NegativeClick {
+        let (click, region) = self
+            .ask(|reply| Command::NegativeClick {
                 frame: frame_id,
                 x,
                 y,
                 reply,
             })
-            .map_err(ServeError::from)?;
-        let (click, region) = answer
-            .await
-            .map_err(|_| ServeError::Stopped)?
+            .await?
             .map_err(ServeError::from)?;
         Ok(Response::new(pb::NegativeClickReply {
             region: Some(bounding_box(region)),
@@ -198,12 +189,7 @@ impl Edge for EdgeService {
         &self,
         _: Request<pb::StopTrackingRequest>,
     ) -> Result<Response<pb::EngineReply>, Status> {
-        let (reply, answer) = oneshot::channel();
-        self.state
-            .pipeline
-            .command(Command::StopTracking(reply))
-            .map_err(ServeError::from)?;
-        let state = answer.await.map_err(|_| ServeError::Stopped)?;
+        let state = self.ask(Command::StopTracking).await?;
         Ok(Response::new(pb::EngineReply {
             state: engine_state(state).into(),
         }))
@@ -368,15 +354,7 @@ impl Edge for EdgeService {
         &self,
         _: Request<pb::UndoClickRequest>,
     ) -> Result<Response<pb::UndoClickReply>, Status> {
-        let (reply, answer) = oneshot::channel();
-        self.state
-            .pipeline
-            .command(Command::Undo(reply))
-            .map_err(ServeError::from)?;
-        let (undone, state) = answer
-            .await
-            .map_err(|_| ServeError::Stopped)?
-            .map_err(ServeError::from)?;
+        let (undone, state) = self.ask(Command::Undo).await?.map_err(ServeError::from)?;
         // The engine has queued the rewind: wait for its model version.
         let version = self
             .state
@@ -395,6 +373,14 @@ impl Edge for EdgeService {
 }
 
 impl EdgeService {
+    /// Hands the engine thread the command `make` builds around a reply
+    /// channel and waits for its answer.
+    async fn ask<T>(&self, make: impl FnOnce(oneshot::Sender<T>) -> Command) -> Result<T, ServeError> {
+        let (reply, answer) = oneshot::channel();
+        self.state.pipeline.command(make(reply))?;
+        answer.await.map_err(|_| ServeError::Stopped)
+    }
+
     fn set_paused(&self, paused: bool) -> pb::TrainingReply {
         let training = self.state.pipeline.training();
         training.set_paused(paused);
@@ -518,6 +504,7 @@ fn counters(state: &EdgeState, engine: &crate::engine::Counters) -> pb::Counters
         tracker_failures: p.counters().tracker_failures.load(Ordering::Relaxed),
         negative_clicks: engine.negatives,
         clicks_undone: engine.undone,
+        engine_errors: p.counters().engine_errors.load(Ordering::Relaxed),
     }
 }
 
@@ -554,6 +541,7 @@ fn frame_update(state: &EdgeState, update: &Update) -> pb::FrameUpdate {
         trained: update.trained,
         counters: Some(counters(state, &update.engine)),
         model_version: update.version,
+        engine_error: update.error.clone().unwrap_or_default(),
     }
 }
 

@@ -21,7 +21,7 @@ use image::RgbImage;
 use std::sync::Arc;
 
 /// What the user did on a frame, and what the engine made of it.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Debug)]
 pub struct UserStep {
     /// The user annotated the frame (the paper's `u_i = 1`).
     pub annotated: bool,
@@ -48,11 +48,11 @@ pub fn feed<S: ClickSegmenter, T: Tracker, R: RoundRunner>(
             };
             Ok(UserStep {
                 annotated: true,
-                step: engine.annotate(frame, annotation)?,
+                step: fatal(engine.annotate(frame, annotation)?)?,
             })
         }
         _ => {
-            let step = engine.advance(frame)?;
+            let step = fatal(engine.advance(frame))?;
             if let Some(Ok(tracked)) = step.tracker {
                 if truth.is_none_or(|target| tracked.iou(&target) < LOST_BELOW_IOU) {
                     engine.stop_tracking();
@@ -63,5 +63,14 @@ pub fn feed<S: ClickSegmenter, T: Tracker, R: RoundRunner>(
                 step,
             })
         }
+    }
+}
+
+/// `step`, or the failure in it: in the benchmark a part that fails ends
+/// the run, since its figures would no longer compare.
+fn fatal(mut step: Step) -> Result<Step, EngineError> {
+    match step.error.take() {
+        Some(e) => Err(e),
+        None => Ok(step),
     }
 }

@@ -7,6 +7,7 @@ pub mod average;
 pub mod checkpoint;
 #[cfg(test)]
 mod cuda_agreement;
+pub mod hard_negatives;
 pub mod online;
 pub mod pretrain;
 pub mod reservoir;

@@ -9,6 +9,7 @@
 use super::adam::{Adam, AdamParams};
 use super::augment::{self, BatchAugment, Sample};
 use super::average::WeightAverage;
+use super::hard_negatives::{HardNegative, HardNegatives};
 use super::reservoir::{ReplayMode, Reservoir};
 use super::StateError;
 use crate::detect::detector::input_tensor;
@@ -92,6 +93,8 @@ pub struct Trainer {
     batch_augment: BatchAugment,
     /// The average of the rounds' weights that snapshots publish, if kept.
     average: Option<WeightAverage>,
+    /// Regions of negative clicks that later rounds train as background.
+    hard_negatives: HardNegatives,
 }
 
 /// The trainer's state at one moment ([`Trainer::rewind_point`]).
@@ -139,6 +142,7 @@ impl Trainer {
             round_norm: RoundNorm::default(),
             batch_augment: BatchAugment::default(),
             average: None,
+            hard_negatives: HardNegatives::new(0),
         })
     }
 
@@ -171,6 +175,24 @@ impl Trainer {
     pub fn with_weight_average(mut self, decay: Option<f64>) -> Result<Self> {
         self.average = decay.map(|d| WeightAverage::new(&self.varmap, d)).transpose()?;
         Ok(self)
+    }
+
+    /// The trainer keeping the regions of its last `capacity` negative
+    /// rounds, one of which every later round adds to its batch (see
+    /// [`super::hard_negatives`]); 0, the default, keeps none.
+    pub fn with_hard_negatives(mut self, capacity: usize) -> Self {
+        self.hard_negatives = HardNegatives::new(capacity);
+        self
+    }
+
+    /// The hard negatives kept.
+    pub fn hard_negatives(&self) -> &HardNegatives {
+        &self.hard_negatives
+    }
+
+    /// Forgets the hard negatives of click `click` and later ones.
+    pub fn forget_negatives(&mut self, click: u64) {
+        self.hard_negatives.forget(click);
     }
 
     /// The network's configuration.
@@ -266,15 +288,27 @@ impl Trainer {
     /// [`Trainer::step`] with BatchNorm normalising as `norm` says.
     fn step_with(&mut self, batch: &[Sample], norm: RoundNorm) -> Result<f32> {
         let images: Vec<&RgbImage> = batch.iter().map(|s| &s.image).collect();
-        let targets: Vec<_> = batch
-            .iter()
-            .map(|s| {
-                let (w, h) = (s.image.width() as f64, s.image.height() as f64);
-                let boxes: Vec<BBox> = s.boxes.iter().map(|b| b.relative_to(w, h)).collect();
-                match_priors(&self.priors, &boxes, MATCH_IOU)
-            })
-            .collect();
+        let targets: Vec<_> = batch.iter().map(|s| self.targets(s)).collect();
         self.step_on(&images, &targets, norm)
+    }
+
+    /// The priors' targets for `sample`'s boxes.
+    fn targets(&self, sample: &Sample) -> Targets {
+        let (w, h) = (sample.image.width() as f64, sample.image.height() as f64);
+        let boxes: Vec<BBox> = sample.boxes.iter().map(|b| b.relative_to(w, h)).collect();
+        match_priors(&self.priors, &boxes, MATCH_IOU)
+    }
+
+    /// The targets of a negative sample (its first box the region, the
+    /// rest objects): the region's priors are background whatever the
+    /// mining picks.
+    fn negative_targets(&self, sample: &Sample) -> Targets {
+        let (w, h) = (sample.image.width() as f64, sample.image.height() as f64);
+        let relative = |b: &BBox| b.relative_to(w, h);
+        let objects: Vec<BBox> = sample.boxes[1..].iter().map(relative).collect();
+        let mut targets = match_priors(&self.priors, &objects, MATCH_IOU);
+        targets.force_background(&self.priors, &relative(&sample.boxes[0]), MATCH_IOU);
+        targets
     }
 
     /// One optimizer step on `images` with their `targets`.
@@ -289,10 +323,18 @@ impl Trainer {
 
     /// One online round: a step on [`online_batch`] of `frame` and its box,
     /// replaying past events as [`Trainer::with_replay`] set, with BatchNorm
-    /// as [`Trainer::with_round_norm`] set.
+    /// as [`Trainer::with_round_norm`] set, and one of the hard negatives
+    /// kept ([`Trainer::with_hard_negatives`]) added to the batch.
     pub fn round(&mut self, frame: &RgbImage, bbox: BBox) -> Result<f32> {
         let batch = self.next_batch(frame, bbox);
-        let loss = self.step_with(&batch, self.round_norm)?;
+        let negative = self.hard_negatives.draw(&mut self.rng);
+        let mut images: Vec<&RgbImage> = batch.iter().map(|s| &s.image).collect();
+        let mut targets: Vec<Targets> = batch.iter().map(|s| self.targets(s)).collect();
+        if let Some(negative) = &negative {
+            images.push(&negative.sample.image);
+            targets.push(self.negative_targets(&negative.sample));
+        }
+        let loss = self.step_on(&images, &targets, self.round_norm)?;
         if let Some(average) = &mut self.average {
             average.update()?;
         }
@@ -305,7 +347,16 @@ impl Trainer {
     /// [`MATCH_IOU`] are trained as background whatever the mining picks,
     /// with `target`, if known, as the frame's object. Returns the loss
     /// before the step.
-    pub fn negative_round(&mut self, frame: &RgbImage, region: BBox, target: Option<BBox>) -> Result<f32> {
+    ///
+    /// The region is then kept as a hard negative of user click `click`
+    /// ([`Trainer::with_hard_negatives`]).
+    pub fn negative_round(
+        &mut self,
+        frame: &RgbImage,
+        region: BBox,
+        target: Option<BBox>,
+        click: u64,
+    ) -> Result<f32> {
         let side = self.config.input_size() as u32;
         let sample = augment::resized(
             &Sample {
@@ -314,15 +365,13 @@ impl Trainer {
             },
             side,
         );
-        let relative = |b: &BBox| b.relative_to(side as f64, side as f64);
-        let objects: Vec<BBox> = sample.boxes[1..].iter().map(relative).collect();
-        let mut targets = match_priors(&self.priors, &objects, MATCH_IOU);
-        targets.force_background(&self.priors, &relative(&sample.boxes[0]), MATCH_IOU);
+        let targets = self.negative_targets(&sample);
         let loss = self.step_on(&[&sample.image], &[targets], self.round_norm)?;
         if let Some(average) = &mut self.average {
             average.update()?;
         }
         self.rounds += 1;
+        self.hard_negatives.keep(HardNegative { sample, click });
         Ok(loss)
     }
 
@@ -684,7 +733,7 @@ mod tests {
         // No object on the frame: without the forced negatives nothing
         // would be mined and the loss would be 0.
         let losses: Vec<f32> = (0..5)
-            .map(|_| trainer.negative_round(&frame, region, None))
+            .map(|_| trainer.negative_round(&frame, region, None, 1))
             .collect::<Result<_>>()?;
         assert!(losses[0] > 0.0, "the region's priors count: {losses:?}");
         assert!(losses[4] < losses[0], "they learn background: {losses:?}");
@@ -718,13 +767,49 @@ mod tests {
         let point = trainer.rewind_point()?;
         let (weights, moments) = (values(&trainer.weights()?)?, values(&trainer.adam().moments())?);
         trainer.round(&frame, target)?;
-        trainer.negative_round(&frame, target, None)?;
+        trainer.negative_round(&frame, target, None, 1)?;
         assert_ne!(values(&trainer.weights()?)?, weights, "the rounds trained");
         trainer.rewind(&point)?;
         assert_eq!(values(&trainer.weights()?)?, weights);
         assert_eq!(values(&trainer.adam().moments())?, moments);
         assert_eq!(trainer.adam().steps(), 1);
         assert_eq!(trainer.rounds(), 3, "rounds run still count");
+        Ok(())
+    }
+
+    #[test]
+    fn hard_negatives_join_the_later_rounds_newest_kept() -> Result<()> {
+        let dev = Device::Cpu;
+        let side = SsdConfig::Tiny.input_size() as u32;
+        let frame = RgbImage::from_fn(side, side, |x, y| {
+            image::Rgb([(x * 5 % 256) as u8, (y * 7 % 256) as u8, 120])
+        });
+        let s = side as f64;
+        let region = BBox::new(0.05 * s, 0.05 * s, 0.3 * s, 0.3 * s);
+        let target = BBox::new(0.55 * s, 0.5 * s, 0.25 * s, 0.2 * s);
+        let run = |capacity: usize| -> Result<(Vec<f32>, Trainer)> {
+            let mut trainer =
+                Trainer::new(SsdConfig::Tiny, &dev, AdamParams::default(), 1)?.with_hard_negatives(capacity);
+            trainer.negative_round(&frame, region, None, 1)?;
+            let losses = (0..3)
+                .map(|_| trainer.round(&frame, target))
+                .collect::<Result<_>>()?;
+            Ok((losses, trainer))
+        };
+        let (with, mut trainer) = run(2)?;
+        let (without, plain) = run(0)?;
+        assert!(plain.hard_negatives().is_empty());
+        // The kept region's forced negatives count in every later round.
+        for (a, b) in with.iter().zip(&without) {
+            assert_ne!(a, b, "{with:?} {without:?}");
+        }
+        for click in [2, 3] {
+            trainer.negative_round(&frame, region, Some(target), click)?;
+        }
+        let clicks = |t: &Trainer| t.hard_negatives().clicks().collect::<Vec<_>>();
+        assert_eq!(clicks(&trainer), [2, 3], "the newest two");
+        trainer.forget_negatives(3);
+        assert_eq!(clicks(&trainer), [2]);
         Ok(())
     }
 

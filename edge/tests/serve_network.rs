@@ -51,7 +51,7 @@ fn render(phase: Phase, frames: usize, dir: &Path) -> Sequence {
 
 /// A server process, killed when dropped.
 struct Edge {
-    _child: tokio::process::Child,
+    child: tokio::process::Child,
     url: String,
 }
 
@@ -76,9 +76,23 @@ impl Edge {
             .strip_prefix("listening on ")
             .expect("a `listening on ADDR` line");
         Edge {
-            _child: child,
+            child,
             url: format!("http://{addr}"),
         }
+    }
+
+    /// Sends the server SIGTERM and waits for it to exit.
+    async fn terminate(mut self) -> std::process::ExitStatus {
+        let pid = self.child.id().expect("the server is running");
+        let sent = std::process::Command::new("kill")
+            .args(["-TERM", &pid.to_string()])
+            .status()
+            .unwrap();
+        assert!(sent.success());
+        timeout(STARTUP, self.child.wait())
+            .await
+            .expect("the server did not exit in time")
+            .unwrap()
     }
 
     async fn client(&self) -> EdgeClient<Channel> {
@@ -825,4 +839,23 @@ async fn training_events_bring_the_clicked_and_tracked_frames_as_jpeg() {
             }
         }
     }
+}
+
+#[tokio::test]
+async fn sigterm_shuts_the_server_down_gracefully() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("seq");
+    render(Phase::Train, 8, &dir);
+    let edge = Edge::start(&["--source", dir.to_str().unwrap()]).await;
+    let mut client = edge.client().await;
+    let mut updates = within(client.subscribe(pb::SubscribeRequest {}))
+        .await
+        .unwrap()
+        .into_inner();
+    within(updates.next()).await.unwrap().unwrap();
+    let status = edge.terminate().await;
+    // Killed by the signal, it would have no exit code.
+    assert_eq!(status.code(), Some(0), "{status:?}");
+    // The open stream was ended, not left hanging.
+    within(async { while let Some(Ok(_)) = updates.next().await {} }).await;
 }

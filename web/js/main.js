@@ -140,9 +140,11 @@ function supervise() {
       sinceFrameMs: since,
       latencyMs: video.stats.captureToShownMs,
       hadVideo: state.hadVideo,
+      pageFps: video.stats.fps,
+      edgeFps: edge.fps ?? 0,
     });
     state.link = link;
-    if (link === 'live') {
+    if (link === 'live' || link === 'lagging') {
       state.hadVideo = true;
       state.reconnectDelay = RECONNECT_MS[0];
     }

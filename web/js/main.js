@@ -223,7 +223,7 @@ function renderCharts() {
         ...m,
         label: worth[i] == null ? '' : `${worth[i] >= 0 ? '+' : ''}${worth[i].toFixed(3)}`,
       })),
-      empty: selectedEdge()?.has_test === false ? 'no AP: the edge has no test folder (serve --test)' : 'no AP yet',
+      empty: 'no AP yet (the edge reports AP with a test folder: serve --test, demo --test)',
     });
   });
 }

@@ -223,7 +223,7 @@ function renderCharts() {
         ...m,
         label: worth[i] == null ? '' : `${worth[i] >= 0 ? '+' : ''}${worth[i].toFixed(3)}`,
       })),
-      empty: 'no AP yet (the edge reports AP with a test folder: serve --test, demo --test)',
+      empty: 'no AP yet (it needs a test folder: --test)',
     });
   });
 }

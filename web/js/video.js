@@ -90,9 +90,10 @@ export class VideoLink {
     this.statsTimer = setInterval(() => this.#poll(pc, generation), STATS_EVERY_MS);
   }
 
-  /** Stops the video; frames already on screen stay until the next connect. */
+  /** Stops the video; its last picture stays on screen, but no frame counts as shown. */
   close() {
     this.generation += 1;
+    this.shown = null;
     clearInterval(this.statsTimer);
     this.pc?.close();
     this.pc = null;

@@ -69,7 +69,9 @@ def test_video_plays_with_each_overlay_on_its_frame(page):
     assert shown >= 5, after
     assert after["mismatches"] == 0, after
     assert view(page, "overlaysDrawn") > 0
-    assert view(page, "shownFrameId") == view(page, "overlayFrameId") or view(page, "overlayFrameId") is None
+    # Read together: the frame on screen and the overlay drawn over it.
+    shown, drawn = page.evaluate("() => [window.clickbait.shownFrameId, window.clickbait.overlayFrameId]")
+    assert drawn is None or drawn == shown, (shown, drawn)
 
 
 def test_a_click_on_the_target_is_tracked_and_trained(page, demo):

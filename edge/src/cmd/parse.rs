@@ -20,6 +20,18 @@ pub(super) fn light_jitter(s: &str) -> Result<f32, String> {
     unit_fraction(s, "the red and blue gains are drawn from 1 +- this").map(|a| a as f32)
 }
 
+/// A `--label-check` answer to a disagreeing label: `tracked` or `skip`.
+pub(super) fn disagreement(s: &str) -> Result<clickbait_edge::engine::Disagreement, String> {
+    use clickbait_edge::engine::Disagreement;
+    match s {
+        "tracked" => Ok(Disagreement::Tracked),
+        "skip" => Ok(Disagreement::Skip),
+        _ => Err(format!(
+            "{s:?}: give tracked (train on the tracked box) or skip (no round)"
+        )),
+    }
+}
+
 /// A detection score threshold: a number in `[0, 1]`.
 pub(super) fn score(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {

@@ -8,9 +8,12 @@
 use anyhow::{bail, Context};
 use clap::builder::TypedValueParser as _;
 use clickbait_edge::detect;
+use clickbait_edge::engine::{Disagreement, LabelCheck};
 use clickbait_edge::segment::{self, Segmenter};
 use clickbait_edge::sequence::{FrameRange, Sequence};
-use clickbait_edge::toot::{rounds, Benchmark, Outcome, StartingWeights, Strategy, TestSet, TrainPhase};
+use clickbait_edge::toot::{
+    labels, rounds, Benchmark, Outcome, StartingWeights, Strategy, TestSet, TrainPhase,
+};
 use clickbait_edge::train::augment::{BatchAugment, DuplicateView};
 use clickbait_edge::train::reservoir::ReplayMode;
 use clickbait_edge::train::{checkpoint, AdamParams, RoundNorm};
@@ -183,6 +186,16 @@ pub struct RunArgs {
     /// 20 %; training boxes are unchanged.
     #[arg(long)]
     tight_start: bool,
+    /// Beyond the paper: a tracked frame whose segmenter box has IoU under
+    /// 0.5 with the tracked box trains on the tracked box (`tracked`) or
+    /// not at all (`skip`) instead of on the segmenter's box.
+    #[arg(long, value_parser = super::parse::disagreement)]
+    label_check: Option<Disagreement>,
+    /// Also save run 1's weights of its round with the highest test AP as
+    /// OUT/best.safetensors (chosen on the test phase, so its AP is an
+    /// optimistic figure; the sidecar says so).
+    #[arg(long)]
+    save_best: bool,
     /// A smoke run: the first 24 train frames, 8 test frames, AP every 4 rounds.
     #[arg(long)]
     quick: bool,
@@ -297,6 +310,8 @@ impl RunArgs {
             eval_every: self.eval_every(),
             p_f,
             tight_start: self.tight_start,
+            label_check: self.label_check.map(LabelCheck::new),
+            keep_best: self.save_best,
         };
         let report = |run, row: &clickbait_edge::toot::Row| {
             if let Some(p) = row.p {
@@ -314,10 +329,12 @@ impl RunArgs {
             .with_context(|| format!("running the {} benchmark", strategy.name()))
     }
 
-    /// Writes `out/rounds.csv` and `out/model.safetensors` of `outcome`.
+    /// Writes `out/rounds.csv`, `out/labels.csv` and `out/model.safetensors`
+    /// of `outcome` (and `out/best.safetensors` with `--save-best`).
     pub fn write(&self, out: &Path, models: &Models, outcome: &Outcome) -> anyhow::Result<()> {
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         rounds::write_csv(&out.join("rounds.csv"), &outcome.runs)?;
+        labels::write_csv(&out.join("labels.csv"), &outcome.labels)?;
         let model = out.join("model.safetensors");
         // Say which round the weights are: the last, not the best, which a
         // run that collapses late is far from.
@@ -337,6 +354,24 @@ impl RunArgs {
         checkpoint::save(&outcome.first_model, &model, &source, false)
             .with_context(|| format!("saving {}", model.display()))?;
         eprintln!("{}: {which}", model.display());
+        if let Some(best) = &outcome.best {
+            let path = out.join("best.safetensors");
+            let which = format!(
+                "run 1's weights after round {} (train frame {}), the highest test AP of the run, {:.3}: \
+                 chosen on the test phase, so that AP is not an independent figure",
+                best.round, best.frame, best.p
+            );
+            let source = format!(
+                "clickbait-edge toot --strategy {} (seed {}) --save-best from {}: {which}",
+                outcome.summary.strategy.name(),
+                self.seed,
+                models.weights.display()
+            );
+            let config = outcome.first_model.config();
+            checkpoint::save_weights(config, best.round as u64, best.weights.clone(), &path, &source)
+                .with_context(|| format!("saving {}", path.display()))?;
+            eprintln!("{}: {which}", path.display());
+        }
         Ok(())
     }
 }

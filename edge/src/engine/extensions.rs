@@ -80,6 +80,51 @@ impl SkipKnown {
     }
 }
 
+/// On a tracked frame, the segmenter's box at the tracked box's centre
+/// trains only when it agrees with the tracked box: the tracked box is the
+/// one the user watches and would stop, the re-segmented box is not, and on
+/// real footage it is often a part of the target or a neighbour.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LabelCheck {
+    /// The lowest IoU of the segmenter's box with the tracked box that
+    /// counts as agreeing.
+    pub min_iou: f64,
+    /// What trains when they disagree.
+    pub otherwise: Disagreement,
+}
+
+/// What a tracked frame trains on when its segmenter box disagrees with
+/// the tracked box ([`LabelCheck`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Disagreement {
+    /// The tracked box.
+    Tracked,
+    /// Nothing: the round is skipped.
+    Skip,
+}
+
+impl LabelCheck {
+    /// A check at IoU 0.5 (the scripted user's own bar for the tracker).
+    pub fn new(otherwise: Disagreement) -> Self {
+        Self {
+            min_iou: 0.5,
+            otherwise,
+        }
+    }
+
+    /// The box the frame trains on, given the segmenter's `label` and the
+    /// `tracked` box; `None` to skip its round.
+    pub fn label(&self, label: BBox, tracked: BBox) -> Option<BBox> {
+        if label.iou(&tracked) >= self.min_iou {
+            return Some(label);
+        }
+        match self.otherwise {
+            Disagreement::Tracked => Some(tracked),
+            Disagreement::Skip => None,
+        }
+    }
+}
+
 /// The behaviours switched on for an engine; none by default (the paper's
 /// engine).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -93,6 +138,8 @@ pub struct Extensions {
     ///
     /// [`ClickBoxes::track`]: super::ClickBoxes::track
     pub tight_start: bool,
+    /// Check tracked frames' labels against the tracked box.
+    pub label_check: Option<LabelCheck>,
 }
 
 #[cfg(test)]
@@ -119,6 +166,19 @@ mod tests {
         // Reach is 1.5 sides of the last box: 30 px here.
         assert_eq!(r.pick(&[scored(0.9, 131.0, 100.0, 20.0)], last), None);
         assert!(r.pick(&[scored(0.9, 129.0, 100.0, 20.0)], last).is_some());
+    }
+
+    #[test]
+    fn a_label_that_disagrees_with_the_tracked_box_is_replaced_or_skipped() {
+        let tracked = BBox::new(100.0, 100.0, 40.0, 80.0);
+        let close = BBox::new(104.0, 100.0, 40.0, 76.0);
+        let part = BBox::new(110.0, 110.0, 16.0, 16.0);
+        let replace = LabelCheck::new(Disagreement::Tracked);
+        let skip = LabelCheck::new(Disagreement::Skip);
+        assert_eq!(replace.label(close, tracked), Some(close));
+        assert_eq!(skip.label(close, tracked), Some(close));
+        assert_eq!(replace.label(part, tracked), Some(tracked));
+        assert_eq!(skip.label(part, tracked), None);
     }
 
     #[test]

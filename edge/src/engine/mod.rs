@@ -43,7 +43,7 @@ pub mod live;
 mod parts;
 pub mod ring;
 
-pub use extensions::{Extensions, Reacquire, SkipKnown};
+pub use extensions::{Disagreement, Extensions, LabelCheck, Reacquire, SkipKnown};
 pub use parts::{ClickBoxes, ClickSegmenter, RoundRunner};
 
 use crate::geometry::BBox;
@@ -91,7 +91,8 @@ pub enum RoundOutcome {
     /// A round was due but the runner was busy (see the module docs).
     Dropped,
     /// A round was due but the detector already finds the target
-    /// ([`SkipKnown`]).
+    /// ([`SkipKnown`]), or its label disagreed with the tracked box
+    /// ([`LabelCheck`]).
     Skipped,
 }
 
@@ -131,8 +132,12 @@ pub struct Counters {
     /// ([`RoundOutcome::Held`]).
     pub held: u64,
     /// Training events skipped because the detector already found the
-    /// target ([`SkipKnown`]).
+    /// target ([`SkipKnown`]) or the label disagreed with the tracked box
+    /// ([`LabelCheck`] with [`Disagreement::Skip`]).
     pub skipped: u64,
+    /// Tracked frames that trained on the tracked box because the
+    /// segmenter's disagreed ([`LabelCheck`] with [`Disagreement::Tracked`]).
+    pub relabelled: u64,
     /// Tracker failures recovered from the detector ([`Reacquire`]).
     pub reacquired: u64,
 }
@@ -304,12 +309,13 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
         };
         self.last = Some(visible);
         let round = if self.runner.is_idle() {
-            let target = self.segment(frame, visible.center())?.train;
-            if self.known(frame, target)? {
-                self.counters.skipped += 1;
-                RoundOutcome::Skipped
-            } else {
-                self.start_round(frame, target)?
+            let segmented = self.segment(frame, visible.center())?.train;
+            match self.checked(segmented, visible) {
+                Some(target) if !self.known(frame, target)? => self.start_round(frame, target)?,
+                _ => {
+                    self.counters.skipped += 1;
+                    RoundOutcome::Skipped
+                }
             }
         } else {
             self.drop_event()
@@ -338,6 +344,20 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> Engine<S, T, R> {
         }
         self.counters.reacquired += 1;
         Ok(Some(found))
+    }
+
+    /// The box a tracked frame trains on: the segmenter's `label`, or as
+    /// [`LabelCheck`] says when it disagrees with the `tracked` box; `None`
+    /// to skip the round.
+    fn checked(&mut self, label: BBox, tracked: BBox) -> Option<BBox> {
+        let Some(check) = self.extensions.label_check else {
+            return Some(label);
+        };
+        let checked = check.label(label, tracked);
+        if checked.is_some_and(|b| b != label) {
+            self.counters.relabelled += 1;
+        }
+        checked
     }
 
     /// With [`SkipKnown`] on: whether the detector already finds `target`.

@@ -422,3 +422,39 @@ fn a_tight_start_tracks_from_the_tight_box_and_trains_on_the_paper_box() {
     e.annotate(&frame(), Annotation::Box(drawn)).unwrap();
     assert_eq!(tracker(&e).inits[1], drawn);
 }
+
+#[test]
+fn a_tracked_frame_whose_label_disagrees_with_the_tracker_trains_on_the_tracked_box_or_skips() {
+    let seg = SquareSegmenter::default();
+    // The segmenter's 10 x 10 square at the centre of a 40 x 30 tracked box:
+    // IoU 1/12, far below the check's 0.5; a 10 x 10 tracked box agrees.
+    let large = BBox::new(10.0, 10.0, 40.0, 30.0);
+    let small = BBox::new(25.0, 20.0, 10.0, 10.0);
+    for (otherwise, expected) in [(Disagreement::Tracked, Some(large)), (Disagreement::Skip, None)] {
+        let check = Extensions {
+            label_check: Some(LabelCheck::new(otherwise)),
+            ..Extensions::default()
+        };
+        let mut e = extended(&seg, &[Ok(large), Ok(small)], check, &[]);
+        e.annotate(&frame(), CLICK).unwrap();
+        let disagreeing = e.advance(&frame()).unwrap();
+        let agreeing = e.advance(&frame()).unwrap();
+        let (cx, cy) = small.center();
+        assert_eq!(
+            agreeing.round,
+            RoundOutcome::Started(BBox::from_center(cx, cy, 10.0, 10.0))
+        );
+        let c = e.counters();
+        match expected {
+            Some(target) => {
+                assert_eq!(disagreeing.round, RoundOutcome::Started(target));
+                assert_eq!((c.rounds, c.relabelled, c.skipped), (3, 1, 0));
+            }
+            None => {
+                assert_eq!(disagreeing.round, RoundOutcome::Skipped);
+                assert_eq!((c.rounds, c.relabelled, c.skipped), (2, 0, 1));
+            }
+        }
+        assert_eq!(e.state(), State::Tracking);
+    }
+}

@@ -8,11 +8,13 @@
 //! - [`user`]: the scripted user, one rule for every strategy;
 //! - [`testset`]: the test phase in memory and batched AP;
 //! - [`rounds`]: a run's timeline, the mean over runs, `rounds.csv`;
+//! - [`labels`]: each round's label against the ground truth, `labels.csv`;
 //! - [`run`]: the runs themselves and their summary;
 //! - [`compare`]: strategies side by side up to a common `P_f` (Table I);
 //! - [`plot`]: the paper's figures of a comparison, as images.
 
 pub mod compare;
+pub mod labels;
 pub mod plot;
 pub mod rounds;
 pub mod run;
@@ -20,7 +22,7 @@ pub mod testset;
 pub mod user;
 
 pub use rounds::{Row, Timeline};
-pub use run::{Benchmark, EngineTotals, Outcome, StartingWeights, Summary, TrainPhase};
+pub use run::{Benchmark, BestRound, EngineTotals, Outcome, StartingWeights, Summary, TrainPhase};
 pub use testset::TestSet;
 
 use crate::engine::{EngineError, Extensions, Reacquire, SkipKnown};
@@ -107,6 +109,7 @@ impl Strategy {
             reacquire: (self == Strategy::TrackReacquire).then(Reacquire::default),
             skip_known: (self == Strategy::TrackSelect).then(SkipKnown::default),
             tight_start: false,
+            label_check: None,
         }
     }
 }

@@ -8,11 +8,12 @@
 //! rounds differ still average ([`rounds::mean`]). The summary is read from
 //! the runs' mean timeline.
 
+use super::labels::LabelRow;
 use super::rounds::{self, Row, Timeline};
 use super::user::feed;
 use super::{Strategy, TestSet, TootError};
 use crate::detect::{Detector, SsdConfig};
-use crate::engine::{ClickSegmenter, Counters, Engine, Extensions};
+use crate::engine::{ClickSegmenter, Counters, Engine, Extensions, LabelCheck, RoundOutcome};
 use crate::sequence::Sequence;
 use crate::track::{MedianFlow, MedianFlowParams};
 use crate::train::augment::BatchAugment;
@@ -140,6 +141,11 @@ pub struct Benchmark {
     /// Start the tracker from a click's tight box (beyond the paper; see
     /// [`Extensions::tight_start`]).
     pub tight_start: bool,
+    /// Check tracked frames' labels against the tracked box (beyond the
+    /// paper; see [`LabelCheck`]).
+    pub label_check: Option<LabelCheck>,
+    /// Keep run 1's weights of its best evaluated round ([`Outcome::best`]).
+    pub keep_best: bool,
 }
 
 /// The contract's figures of a benchmark, over the runs' mean timeline.
@@ -175,8 +181,12 @@ pub struct Summary {
 pub struct EngineTotals {
     /// Tracker failures recovered from the detector without a click.
     pub reacquired: f64,
-    /// Rounds skipped because the detector already found the target.
+    /// Rounds skipped because the detector already found the target, or
+    /// because the label disagreed with the tracked box.
     pub skipped: f64,
+    /// Tracked frames trained on the tracked box because the segmenter's
+    /// box disagreed with it.
+    pub relabelled: f64,
 }
 
 impl EngineTotals {
@@ -187,6 +197,7 @@ impl EngineTotals {
         Self {
             reacquired: mean(|c| c.reacquired),
             skipped: mean(|c| c.skipped),
+            relabelled: mean(|c| c.relabelled),
         }
     }
 }
@@ -226,8 +237,34 @@ pub struct Outcome {
     pub counters: Vec<Counters>,
     /// The figures.
     pub summary: Summary,
+    /// Each run's rounds' labels against the ground truth.
+    pub labels: Vec<Vec<LabelRow>>,
     /// Run 1's trainer after its last round.
     pub first_model: Trainer,
+    /// With [`Benchmark::keep_best`]: run 1's published weights after the
+    /// round with the highest test AP (the earliest of equals; `P_0`'s
+    /// weights when no round beat them), chosen on the test phase.
+    pub best: Option<BestRound>,
+}
+
+/// The weights of a run's best evaluated round.
+pub struct BestRound {
+    /// Rounds trained when they were evaluated (0: the starting weights).
+    pub round: usize,
+    /// The train frame after which they were evaluated (0: before any).
+    pub frame: usize,
+    /// Their AP on the test phase.
+    pub p: f64,
+    /// The published weights, by name.
+    pub weights: HashMap<String, Tensor>,
+}
+
+/// One run's results.
+struct RunResult<'a, S> {
+    timeline: Timeline,
+    labels: Vec<LabelRow>,
+    engine: Engine<&'a S, MedianFlow, Trainer>,
+    best: Option<BestRound>,
 }
 
 /// What every run of a benchmark shares.
@@ -263,15 +300,19 @@ impl Benchmark {
         };
         let mut runs: Vec<rounds::Timeline> = Vec::with_capacity(self.runs);
         let mut counters = Vec::with_capacity(self.runs);
-        let mut first_model = None;
+        let mut labels = Vec::with_capacity(self.runs);
+        let mut first = None;
         for run in 1..=self.runs {
             let seed = self.seed + run as u64 - 1;
             let trainer = start.trainer(seed).map_err(detector_error(run, 0))?;
-            let (timeline, engine) = self.one_run(run, trainer, &phases, &mut on_row)?;
-            runs.push(timeline);
-            counters.push(engine.counters());
-            first_model.get_or_insert(engine.into_runner());
+            let keep_best = self.keep_best && run == 1;
+            let result = self.one_run(run, trainer, &phases, keep_best, &mut on_row)?;
+            runs.push(result.timeline);
+            labels.push(result.labels);
+            counters.push(result.engine.counters());
+            first.get_or_insert((result.engine.into_runner(), result.best));
         }
+        let (first_model, best) = first.expect("at least one run");
         let mean = rounds::mean(&runs)?;
         let summary = Summary {
             engine: EngineTotals::of(&counters),
@@ -282,7 +323,9 @@ impl Benchmark {
             runs,
             mean,
             counters,
-            first_model: first_model.expect("at least one run"),
+            labels,
+            first_model,
+            best,
         })
     }
 
@@ -301,14 +344,16 @@ impl Benchmark {
         Err(TootError::Invalid(problem.into()))
     }
 
-    /// One run from `trainer`: its timeline and the engine after it.
+    /// One run from `trainer`: its timeline, labels and the engine after it,
+    /// with its best round's weights when `keep_best`.
     fn one_run<'a, S: ClickSegmenter>(
         &self,
         run: usize,
         trainer: Trainer,
         phases: &Phases<'a, S>,
+        keep_best: bool,
         on_row: &mut impl FnMut(usize, &Row),
-    ) -> Result<(Timeline, Engine<&'a S, MedianFlow, Trainer>), TootError> {
+    ) -> Result<RunResult<'a, S>, TootError> {
         let Phases {
             segmenter,
             train,
@@ -321,10 +366,28 @@ impl Benchmark {
             .then(|| MedianFlow::new(MedianFlowParams::default()));
         let extensions = Extensions {
             tight_start: self.tight_start,
+            label_check: self.label_check,
             ..self.strategy.extensions()
         };
         let mut engine = Engine::with_extensions(segmenter, tracker, trainer, extensions);
         let mut rows = Vec::with_capacity(train.frames.len() + 1);
+        let mut labels = Vec::new();
+        let published = |engine: &Engine<&S, MedianFlow, Trainer>, round| {
+            engine
+                .runner()
+                .published_weights()
+                .map_err(|source| TootError::Detector { run, round, source })
+        };
+        let mut best = if keep_best {
+            Some(BestRound {
+                round: 0,
+                frame: 0,
+                p: p0,
+                weights: published(&engine, 0)?,
+            })
+        } else {
+            None
+        };
         let before = Row {
             round: 0,
             frame: 0,
@@ -339,14 +402,27 @@ impl Benchmark {
         let mut last_evaluated = (0, p0);
         for (fed, index) in train.frames.clone().enumerate() {
             let frame = train.seq.frame(index)?;
+            let truth = train.seq.truth(index);
             let user =
-                feed(self.strategy, &mut engine, &frame, train.seq.truth(index)).map_err(|source| {
-                    TootError::Engine {
-                        frame: index + 1,
-                        source,
-                    }
+                feed(self.strategy, &mut engine, &frame, truth).map_err(|source| TootError::Engine {
+                    frame: index + 1,
+                    source,
                 })?;
             let round = engine.counters().rounds as usize;
+            if let RoundOutcome::Started(label) = user.step.round {
+                let tracked = match user.step.tracker {
+                    Some(Ok(b)) => Some(b),
+                    _ => None,
+                };
+                labels.push(LabelRow {
+                    round,
+                    frame: index + 1,
+                    u: user.annotated,
+                    label_iou: truth.map(|t| label.iou(&t)),
+                    tracker_iou: tracked.zip(truth).map(|(b, t)| b.iou(&t)),
+                    loss: engine.runner().last_loss(),
+                });
+            }
             let due = (fed + 1) % self.eval_every == 0 || index + 1 == train.frames.end;
             let p = if !due {
                 None
@@ -356,6 +432,14 @@ impl Benchmark {
                 let evaluate = || test.average_precision(&engine.runner().snapshot()?);
                 let p = evaluate().map_err(|source| TootError::Detector { run, round, source })?;
                 last_evaluated = (round, p);
+                if let Some(best) = best.as_mut().filter(|b| p > b.p) {
+                    *best = BestRound {
+                        round,
+                        frame: index + 1,
+                        p,
+                        weights: published(&engine, round)?,
+                    };
+                }
                 Some(p)
             };
             let row = Row {
@@ -368,6 +452,11 @@ impl Benchmark {
             on_row(run, &row);
             rows.push(row);
         }
-        Ok((rows, engine))
+        Ok(RunResult {
+            timeline: rows,
+            labels,
+            engine,
+            best,
+        })
     }
 }

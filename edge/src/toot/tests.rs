@@ -65,6 +65,8 @@ fn bench(strategy: Strategy, runs: usize) -> Benchmark {
         eval_every: 3,
         p_f: None,
         tight_start: false,
+        label_check: None,
+        keep_best: false,
     }
 }
 
@@ -173,6 +175,51 @@ fn track_clicks_as_the_contracts_scripted_user_and_trains_on_held_frames() {
     assert_eq!(frames(rows, |r| r.trained), held);
     assert_eq!(out.summary.clicks_total, clicked.len());
     assert_eq!(out.summary.rounds, held.len());
+
+    // One label row per round, scored against the ground truth: a click's
+    // square is the segmenter's box around the true centre.
+    let labels = &out.labels[0];
+    assert_eq!(labels.iter().map(|l| l.frame).collect::<Vec<_>>(), held);
+    assert_eq!(
+        labels.iter().map(|l| l.round).collect::<Vec<_>>(),
+        (1..=held.len()).collect::<Vec<_>>()
+    );
+    for label in labels {
+        let truth = seq.truth(label.frame - 1);
+        let square_iou = truth.map(|t| square(t.center()).iou(&t));
+        if label.u {
+            // The tracker starts from the click's box.
+            assert_eq!(label.label_iou, square_iou, "{label:?}");
+            assert_eq!(label.tracker_iou, square_iou, "{label:?}");
+        } else {
+            assert!(label.tracker_iou.is_some() || truth.is_none(), "{label:?}");
+        }
+        assert!(label.loss.is_some_and(f32::is_finite), "{label:?}");
+    }
+    assert!(out.best.is_none(), "kept only when asked");
+}
+
+#[test]
+fn the_best_round_is_kept_with_its_test_ap() {
+    let seq = rendered();
+    let out = run(
+        &seq,
+        &Benchmark {
+            keep_best: true,
+            ..bench(Strategy::Bbox, 2)
+        },
+    );
+    let best = out.best.as_ref().expect("asked for");
+    let rows = &out.runs[0];
+    let p_max = rows.iter().filter_map(|r| r.p).fold(f64::MIN, f64::max);
+    assert_eq!(best.p, p_max);
+    let first = rows.iter().find(|r| r.p == Some(p_max)).unwrap();
+    assert_eq!((best.round, best.frame), (first.round, first.frame));
+    // The kept weights are the ones evaluated then: their AP is the same.
+    let test = TestSet::load(&seq, TRAIN..FRAMES, SsdConfig::Tiny.input_size()).unwrap();
+    let detector =
+        crate::detect::Detector::from_tensors(SsdConfig::Tiny, best.weights.clone(), &Device::Cpu).unwrap();
+    assert!((test.average_precision(&detector).unwrap() - best.p).abs() < 1e-9);
 }
 
 #[test]

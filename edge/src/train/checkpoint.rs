@@ -8,7 +8,7 @@
 //! and shape against the configuration before anything is used, so a torn,
 //! corrupt or mismatched checkpoint is refused and never half-loaded.
 
-use super::adam::AdamParams;
+use super::adam::{Adam, AdamParams};
 use super::online::Trainer;
 use crate::detect::{Detector, SsdConfig};
 use crate::file_error::{readable_by_all, temp_path, FileError};
@@ -113,7 +113,21 @@ pub fn save(
         trainer.published_weights()
     }
     .map_err(FileError::tensor(path))?;
-    write(trainer, weights, path, source, optimizer)
+    let adam = optimizer.then(|| trainer.adam());
+    write((trainer.config(), trainer.rounds()), weights, path, source, adam)
+}
+
+/// Saves `weights`, a `config` network's variables after `rounds` online
+/// rounds (a copy kept from earlier in a run), to `path` with its sidecar,
+/// without optimizer state.
+pub fn save_weights(
+    config: SsdConfig,
+    rounds: u64,
+    weights: HashMap<String, Tensor>,
+    path: &Path,
+    source: &str,
+) -> Result<Metadata, CheckpointError> {
+    write((config, rounds), weights, path, source, None)
 }
 
 /// Saves `trainer`'s weights in half precision and without optimizer state:
@@ -129,35 +143,38 @@ pub fn ship(trainer: &Trainer, path: &Path, source: &str) -> Result<Metadata, Ch
                 .collect()
         })
         .map_err(FileError::tensor(path))?;
-    write(trainer, weights, path, source, false)
+    write((trainer.config(), trainer.rounds()), weights, path, source, None)
 }
 
+/// Writes `weights` of a `config` network after `rounds` rounds, Adam's
+/// state when given, and the sidecar, each through a temporary file.
 fn write(
-    trainer: &Trainer,
+    (config, rounds): (SsdConfig, u64),
     weights: HashMap<String, Tensor>,
     path: &Path,
     source: &str,
-    optimizer: bool,
+    adam: Option<&Adam>,
 ) -> Result<Metadata, CheckpointError> {
     let mut renames = Vec::new();
     let (tmp, weights_fnv1a) = write_tensors(&weights, path)?;
     renames.push((tmp, path.to_path_buf()));
-    let optimizer = if optimizer {
-        let opt_path = optimizer_path(path);
-        let (tmp, fnv1a) = write_tensors(&trainer.adam().moments(), &opt_path)?;
-        renames.push((tmp, opt_path));
-        Some(OptimizerState {
-            steps: trainer.adam().steps(),
-            fnv1a,
-        })
-    } else {
-        None
+    let optimizer = match adam {
+        Some(adam) => {
+            let opt_path = optimizer_path(path);
+            let (tmp, fnv1a) = write_tensors(&adam.moments(), &opt_path)?;
+            renames.push((tmp, opt_path));
+            Some(OptimizerState {
+                steps: adam.steps(),
+                fnv1a,
+            })
+        }
+        None => None,
     };
     let meta = Metadata {
         format: FORMAT,
-        config: trainer.config().name().to_string(),
-        priors_fnv1a: priors_fnv1a(trainer.config()),
-        rounds: trainer.rounds(),
+        config: config.name().to_string(),
+        priors_fnv1a: priors_fnv1a(config),
+        rounds,
         source: source.to_string(),
         weights_fnv1a,
         optimizer,

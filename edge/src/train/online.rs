@@ -81,6 +81,8 @@ pub struct Trainer {
     live: Detector,
     adam: Adam,
     rounds: u64,
+    /// The last round's loss before its step.
+    last_loss: Option<f32>,
     rng: ChaCha8Rng,
     /// Past events the online batch replays (capacity 0: the paper's batch).
     replay: Reservoir,
@@ -126,6 +128,7 @@ impl Trainer {
             ssd,
             adam,
             rounds: 0,
+            last_loss: None,
             rng: ChaCha8Rng::seed_from_u64(seed),
             replay: Reservoir::new(0),
             replay_mode: ReplayMode::default(),
@@ -189,6 +192,12 @@ impl Trainer {
     /// The optimizer, for restoring its state.
     pub fn adam_mut(&mut self) -> &mut Adam {
         &mut self.adam
+    }
+
+    /// The last online round's loss before its step (`None` before the
+    /// first).
+    pub fn last_loss(&self) -> Option<f32> {
+        self.last_loss
     }
 
     /// Sets the round counter (when resuming from a checkpoint).
@@ -286,11 +295,7 @@ impl Trainer {
     pub fn round(&mut self, frame: &RgbImage, bbox: BBox) -> Result<f32> {
         let batch = self.next_batch(frame, bbox);
         let loss = self.step_with(&batch, self.round_norm)?;
-        if let Some(average) = &mut self.average {
-            average.update()?;
-        }
-        self.rounds += 1;
-        Ok(loss)
+        self.finish_round(loss)
     }
 
     /// A round that unlearns a wrong detection: a step on `frame` at the
@@ -312,10 +317,16 @@ impl Trainer {
         let mut targets = match_priors(&self.priors, &objects, MATCH_IOU);
         targets.force_background(&self.priors, &relative(&sample.boxes[0]), MATCH_IOU);
         let loss = self.step_on(&[&sample.image], &[targets], self.round_norm)?;
+        self.finish_round(loss)
+    }
+
+    /// Counts a round whose step had `loss` and folds it into the average.
+    fn finish_round(&mut self, loss: f32) -> Result<f32> {
         if let Some(average) = &mut self.average {
             average.update()?;
         }
         self.rounds += 1;
+        self.last_loss = Some(loss);
         Ok(loss)
     }
 

@@ -106,6 +106,20 @@ async fn within<T>(f: impl std::future::Future<Output = T>) -> T {
     timeout(CALL, f).await.expect("no answer in time")
 }
 
+/// The client's streams of frame updates and training reports.
+async fn streams(
+    client: &mut EdgeClient<Channel>,
+) -> (
+    tonic::Streaming<pb::FrameUpdate>,
+    tonic::Streaming<pb::TrainingReport>,
+) {
+    let updates = within(client.subscribe(pb::SubscribeRequest {})).await.unwrap();
+    let reports = within(client.training_reports(pb::TrainingReportsRequest {}))
+        .await
+        .unwrap();
+    (updates.into_inner(), reports.into_inner())
+}
+
 fn to_bbox(b: &pb::BoundingBox) -> BBox {
     BBox::new(b.x, b.y, b.w, b.h)
 }
@@ -128,14 +142,7 @@ async fn the_scripted_user_trains_the_edge_over_the_network() {
     ])
     .await;
     let mut client = edge.client().await;
-    let mut updates = within(client.subscribe(pb::SubscribeRequest {}))
-        .await
-        .unwrap()
-        .into_inner();
-    let mut reports = within(client.training_reports(pb::TrainingReportsRequest {}))
-        .await
-        .unwrap()
-        .into_inner();
+    let (mut updates, mut reports) = streams(&mut client).await;
 
     let (mut clicks, mut clicked_rounds, mut tracked_rounds) = (0, 0, 0);
     // Updates already on their way when a click lands still show the old
@@ -685,14 +692,7 @@ async fn an_undo_takes_back_the_click_its_track_and_its_rounds() {
     );
     let pretrained = published_weights(&mut client).await;
 
-    let mut updates = within(client.subscribe(pb::SubscribeRequest {}))
-        .await
-        .unwrap()
-        .into_inner();
-    let mut reports = within(client.training_reports(pb::TrainingReportsRequest {}))
-        .await
-        .unwrap()
-        .into_inner();
+    let (mut updates, mut reports) = streams(&mut client).await;
     // A click on the target, as the scripted user makes it.
     let reply = loop {
         let update = within(updates.next()).await.unwrap().unwrap();

@@ -9,10 +9,13 @@
 
 use crate::events::{ClickKind as EventKind, Event};
 use crate::fleet::BoxJson;
+use crate::fleet::{Fleet, TrainedEvent};
+use crate::journal::TrainedFrame;
 use crate::journal::{BBox, ClickId, ClickKind, FlightId, Journal, JournalError, NewClick, RoundRecord};
 use std::sync::Arc;
 use std::time::{SystemTime, UNIX_EPOCH};
 use tokio::sync::broadcast::{self, error::RecvError};
+use tokio::sync::mpsc;
 
 /// The journal and this run's flight in it.
 pub struct FlightLog {
@@ -121,6 +124,16 @@ impl FlightLog {
             .await
     }
 
+    /// Records `fleet`'s training reports and the frames its edges train on
+    /// into this flight, off the handlers' path. Call it before adding
+    /// edges, so every link follows their frames.
+    pub fn attach(self: &Arc<Self>, fleet: &Fleet) {
+        tokio::spawn(self.clone().follow(fleet.subscribe()));
+        if let Some(frames) = fleet.follow_training_events() {
+            tokio::spawn(self.clone().record_frames(frames));
+        }
+    }
+
     /// Records every training report of the fleet's `events` until the
     /// fleet ends. Reports the journal fell too far behind to read (more
     /// than the events channel holds) are skipped.
@@ -154,6 +167,23 @@ impl FlightLog {
                 .await;
             if let Err(e) = written {
                 eprintln!("journal: a report of {} was not recorded: {e}", report.edge);
+            }
+        }
+    }
+
+    /// Records every frame that entered training on an edge (the fleet's
+    /// [`crate::fleet::Fleet::follow_training_events`]), with its JPEG, until
+    /// the fleet ends: the exports' frames.
+    pub async fn record_frames(self: Arc<Self>, mut frames: mpsc::Receiver<TrainedEvent>) {
+        while let Some((edge, event)) = frames.recv().await {
+            let Some(frame) = TrainedFrame::from_event(&edge, event) else {
+                continue;
+            };
+            let written = self
+                .write(move |j, flight| j.record_trained_frame(flight, &frame))
+                .await;
+            if let Err(e) = written {
+                eprintln!("journal: a trained frame of {edge} was not recorded: {e}");
             }
         }
     }

@@ -127,6 +127,9 @@ struct Station {
 impl Station {
     async fn start(edges: &[&Edge], flight: Option<Arc<FlightLog>>) -> Station {
         let fleet = Fleet::new();
+        if let Some(log) = &flight {
+            log.attach(&fleet);
+        }
         for edge in edges {
             fleet.add(&edge.url(), None).unwrap();
         }
@@ -354,6 +357,25 @@ async fn a_click_on_the_target_gets_a_box_and_bad_input_changes_nothing() {
         "{view:?}"
     );
     assert!(view.fps > 0.0, "{view:?}");
+
+    // The click's frame (and tracked ones) reach the journal with their JPEG.
+    timeout(STARTUP, async {
+        loop {
+            let mut frames = Vec::new();
+            journal
+                .kept_frames(flight, |f| {
+                    frames.push(f);
+                    Ok::<_, clickbait_ground::journal::JournalError>(())
+                })
+                .unwrap();
+            if frames.iter().any(|f| f.frame.frame_id == frame_id) {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    })
+    .await
+    .expect("the clicked frame in the journal in time");
 
     let (status, reply) = station.post("/api/edges/e1/undo", json!({})).await;
     assert_eq!(

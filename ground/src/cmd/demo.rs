@@ -8,7 +8,6 @@ use anyhow::Context;
 use clickbait_edge::scenario::{Phase, Scenario, ScenarioName, ScenarioSpec, DEFAULT_SEED};
 use clickbait_edge::serve::{self, service, Options, Shutdown};
 use clickbait_edge::source::SourceSpec;
-use clickbait_ground::fleet::Fleet;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -89,7 +88,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 tls: None,
             },
         ));
-        let fleet = Fleet::new();
+        let fleet = super::fleet(&flight);
         fleet.add(&format!("http://{local}"), None)?;
         super::station(
             args.listen,

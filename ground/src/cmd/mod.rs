@@ -30,6 +30,16 @@ fn web(dir: Option<PathBuf>) -> Web {
     dir.map_or(Web::Embedded, Web::Dir)
 }
 
+/// The fleet, with `flight` (if any) recording its reports and trained
+/// frames; before any edge is added, so every link follows them.
+fn fleet(flight: &Option<Arc<FlightLog>>) -> Arc<Fleet> {
+    let fleet = Fleet::new();
+    if let Some(log) = flight {
+        log.attach(&fleet);
+    }
+    fleet
+}
+
 /// A new flight in the journal at `path`, if one is given.
 fn flight(path: Option<PathBuf>) -> anyhow::Result<Option<Arc<FlightLog>>> {
     let Some(path) = path else { return Ok(None) };
@@ -54,9 +64,6 @@ async fn station(
         .with_context(|| format!("listening on {listen}"))?;
     let local = listener.local_addr().context("the listening address")?;
     println!("open http://{local}/");
-    if let Some(log) = &flight {
-        tokio::spawn(log.clone().follow(fleet.subscribe()));
-    }
     let state = AppState::new(fleet.clone(), web, flight, shutdown);
     let server = http::serve(listener, state);
     let mut server = std::pin::pin!(server);

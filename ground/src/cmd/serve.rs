@@ -4,7 +4,6 @@
 
 use anyhow::Context;
 use clickbait_edge::serve::Shutdown;
-use clickbait_ground::fleet::Fleet;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
@@ -34,7 +33,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let flight = super::flight(args.journal)?;
     super::runtime()?.block_on(async {
-        let fleet = Fleet::new();
+        let fleet = super::fleet(&flight);
         for url in &args.edges {
             fleet
                 .add(url, args.token.as_deref())

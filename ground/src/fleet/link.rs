@@ -1,17 +1,19 @@
 //! One edge's link: what the station holds of it ([`EdgeLink`]) and the task
 //! that keeps it live (`run`): connect, read `Status`, hold `Subscribe` and
-//! `TrainingReports` open, and when anything fails, show the link `lost` with
+//! `TrainingReports` open (and `TrainingEvents` when the journal follows
+//! them), and when anything fails, show the link `lost` with
 //! its error and try again after a backoff (0.5 s doubling to 5 s, back to
 //! 0.5 s once a link was live).
 
 use super::client::{self, Bearer, EdgeClient};
 use super::view::{state_name, EdgeView, LinkState};
+use super::TrainedEvent;
 use crate::events::{Event, ReportEvent};
 use clickbait_proto::v1 as pb;
 use std::collections::VecDeque;
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 use std::time::Duration;
-use tokio::sync::{broadcast, Notify};
+use tokio::sync::{broadcast, mpsc, Notify};
 use tokio::time::{timeout, Instant};
 use tonic::transport::Endpoint;
 
@@ -235,10 +237,15 @@ fn forget_before(arrivals: &mut VecDeque<Instant>, now: Instant) {
 
 /// Keeps `link` live until the task is aborted: `changed` is notified on
 /// every change of its state, reports go to `events`.
-pub(super) async fn run(link: Arc<EdgeLink>, changed: Arc<Notify>, events: broadcast::Sender<Event>) {
+pub(super) async fn run(
+    link: Arc<EdgeLink>,
+    changed: Arc<Notify>,
+    events: broadcast::Sender<Event>,
+    trained: Arc<OnceLock<mpsc::Sender<TrainedEvent>>>,
+) {
     let mut retry = FIRST_RETRY;
     loop {
-        let (was_live, error) = session(&link, &changed, &events).await;
+        let (was_live, error) = session(&link, &changed, &events, trained.get()).await;
         if was_live {
             retry = FIRST_RETRY;
         }
@@ -250,12 +257,18 @@ pub(super) async fn run(link: Arc<EdgeLink>, changed: Arc<Notify>, events: broad
 }
 
 /// One connection, until it fails: whether it got live, and why it ended.
-async fn session(link: &EdgeLink, changed: &Notify, events: &broadcast::Sender<Event>) -> (bool, LinkError) {
-    let (mut updates, mut reports) = match open(link).await {
+async fn session(
+    link: &EdgeLink,
+    changed: &Notify,
+    events: &broadcast::Sender<Event>,
+    trained: Option<&mpsc::Sender<TrainedEvent>>,
+) -> (bool, LinkError) {
+    let (mut updates, mut reports, mut training) = match open(link, trained.is_some()).await {
         Ok(streams) => streams,
         Err(e) => return (false, e),
     };
     changed.notify_one();
+    let mut lost_events = 0u64;
     let error = loop {
         tokio::select! {
             update = updates.message() => match update {
@@ -269,6 +282,17 @@ async fn session(link: &EdgeLink, changed: &Notify, events: &broadcast::Sender<E
                 Ok(None) => break LinkError::Ended("TrainingReports"),
                 Err(status) => break status.into(),
             },
+            event = next_event(&mut training) => match (event, trained) {
+                (Ok(Some(event)), Some(follower)) => {
+                    if follower.try_send((link.id().to_string(), event)).is_err() {
+                        lost_events += 1;
+                        eprintln!("ground: {} training events of {} not recorded (the journal is behind)", lost_events, link.id());
+                    }
+                }
+                (Ok(None), _) => break LinkError::Ended("TrainingEvents"),
+                (Err(status), _) => break status.into(),
+                (Ok(Some(_)), None) => {}
+            },
         }
     };
     (true, error)
@@ -277,16 +301,32 @@ async fn session(link: &EdgeLink, changed: &Notify, events: &broadcast::Sender<E
 type Streams = (
     tonic::Streaming<pb::FrameUpdate>,
     tonic::Streaming<pb::TrainingReport>,
+    Option<tonic::Streaming<pb::TrainingEvent>>,
 );
 
-/// Connects, reads `Status`, opens both streams and marks the link live.
-async fn open(link: &EdgeLink) -> Result<Streams, LinkError> {
+/// Connects, reads `Status`, opens the streams (`TrainingEvents` too when
+/// `training` is asked for) and marks the link live.
+async fn open(link: &EdgeLink, training: bool) -> Result<Streams, LinkError> {
     let mut client = client::connect(&link.endpoint, link.bearer.clone()).await?;
     let status = within(client.status(pb::StatusRequest {})).await?;
     let updates = within(client.subscribe(pb::SubscribeRequest {})).await?;
     let reports = within(client.training_reports(pb::TrainingReportsRequest {})).await?;
+    let events = match training {
+        true => Some(within(client.training_events(pb::TrainingEventsRequest { quality: 0 })).await?),
+        false => None,
+    };
     link.live(&status, client);
-    Ok((updates, reports))
+    Ok((updates, reports, events))
+}
+
+/// The next training event, or never when the link does not follow them.
+async fn next_event(
+    events: &mut Option<tonic::Streaming<pb::TrainingEvent>>,
+) -> Result<Option<pb::TrainingEvent>, tonic::Status> {
+    match events {
+        Some(events) => events.message().await,
+        None => std::future::pending().await,
+    }
 }
 
 async fn within<T>(

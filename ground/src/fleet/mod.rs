@@ -16,9 +16,9 @@ pub use view::{BoxJson, EdgeView, LinkState};
 use crate::events::Event;
 use client::Bearer;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard, Weak};
+use std::sync::{Arc, Mutex, MutexGuard, OnceLock, Weak};
 use std::time::Duration;
-use tokio::sync::{broadcast, Notify};
+use tokio::sync::{broadcast, mpsc, Notify};
 use tokio::task::JoinHandle;
 
 /// Events a page may fall behind before it skips the oldest.
@@ -55,7 +55,17 @@ pub struct Fleet {
     events: broadcast::Sender<Event>,
     /// Notified when a link changes state, for a `fleet` event at once.
     changed: Arc<Notify>,
+    /// Where the links send their edges' training events, once someone
+    /// follows them ([`Fleet::follow_training_events`]).
+    trained: Arc<OnceLock<mpsc::Sender<TrainedEvent>>>,
 }
+
+/// A frame that entered training on an edge: the edge's station id and the
+/// edge's `TrainingEvent` (with the frame as JPEG).
+pub type TrainedEvent = (String, clickbait_proto::v1::TrainingEvent);
+
+/// Training events waiting for their follower; more are dropped (and said).
+const TRAINED_EVENTS: usize = 64;
 
 /// An edge and the task keeping its link; the task ends with it.
 struct Member {
@@ -78,9 +88,18 @@ impl Fleet {
             next_id: AtomicU64::new(1),
             events: broadcast::channel(EVENTS).0,
             changed: Arc::new(Notify::new()),
+            trained: Arc::new(OnceLock::new()),
         });
         tokio::spawn(announce(Arc::downgrade(&fleet), fleet.changed.clone()));
         fleet
+    }
+
+    /// From now on every link also follows its edge's `TrainingEvents`
+    /// (from its next connection on: call it before adding edges) and sends
+    /// them here. Only the first call gets them.
+    pub fn follow_training_events(&self) -> Option<mpsc::Receiver<TrainedEvent>> {
+        let (sender, receiver) = mpsc::channel(TRAINED_EVENTS);
+        self.trained.set(sender).ok().map(|()| receiver)
     }
 
     fn lock(&self) -> MutexGuard<'_, Vec<Member>> {
@@ -100,7 +119,12 @@ impl Fleet {
         }
         let id = format!("e{}", self.next_id.fetch_add(1, Ordering::Relaxed));
         let link = Arc::new(EdgeLink::new(id, url.to_string(), endpoint, bearer));
-        let task = tokio::spawn(link::run(link.clone(), self.changed.clone(), self.events.clone()));
+        let task = tokio::spawn(link::run(
+            link.clone(),
+            self.changed.clone(),
+            self.events.clone(),
+            self.trained.clone(),
+        ));
         let view = link.view();
         members.push(Member { link, task });
         drop(members);

@@ -280,6 +280,11 @@ async fn bad_requests_get_their_codes_and_the_server_keeps_serving() {
         code(within(client.click(click(first.frame_id, 10.0, 10.0))).await),
         Code::NotFound
     );
+    // A bad point is named as such even on a frame no longer kept.
+    assert_eq!(
+        code(within(client.click(click(first.frame_id, -5.0, 1e6))).await),
+        Code::InvalidArgument
+    );
 
     // A checkpoint goes out and back in.
     let chunks: Vec<pb::CheckpointChunk> = within(async {

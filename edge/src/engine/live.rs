@@ -23,7 +23,7 @@ pub enum ClickError {
     /// The engine refused it (the segmenter, or the round runner).
     #[error(transparent)]
     Engine(#[from] EngineError),
-    /// A negative click outside the frame.
+    /// A click outside the frames.
     #[error("({x}, {y}) is outside the {width}x{height} frame")]
     OutsideFrame {
         /// Column.
@@ -98,6 +98,7 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> LiveEngine<S, T, R> {
     /// the newest frame. A catch-up frame that fails ends the catch-up (the
     /// tracker then waits for the next frame, as after any failure).
     pub fn click(&mut self, id: u64, x: f64, y: f64) -> Result<Clicked, ClickError> {
+        self.check_inside(x, y)?;
         let seen = self.ring.get(id)?;
         let step = self
             .engine
@@ -145,16 +146,28 @@ impl<S: ClickSegmenter, T: Tracker, R: RoundRunner> LiveEngine<S, T, R> {
     /// The detection a negative click at (`x`, `y`) on frame `id` names:
     /// the best-scored box containing the point, with the frame.
     pub fn detection_at(&self, id: u64, x: f64, y: f64) -> Result<(&Seen, BBox), ClickError> {
+        self.check_inside(x, y)?;
         let seen = self.ring.get(id)?;
-        let (width, height) = seen.frame.image.dimensions();
-        if !((0.0..width as f64).contains(&x) && (0.0..height as f64).contains(&y)) {
-            return Err(ClickError::OutsideFrame { x, y, width, height });
-        }
         let inside = |b: &BBox| (b.x..b.right()).contains(&x) && (b.y..b.bottom()).contains(&y);
         let found = seen.detections.iter().map(|d| d.bbox).find(inside);
         found
             .map(|b| (seen, b))
             .ok_or(ClickError::NoDetection { frame: id, x, y })
+    }
+
+    /// Refuses a point outside the stream's frames (all of one size) before
+    /// the frame is looked up, so that bad input is named as such even when
+    /// its frame has left the ring.
+    fn check_inside(&self, x: f64, y: f64) -> Result<(), ClickError> {
+        let Some(newest) = self.ring.newest_seen() else {
+            return Ok(());
+        };
+        let (width, height) = newest.frame.image.dimensions();
+        if (0.0..width as f64).contains(&x) && (0.0..height as f64).contains(&y) {
+            Ok(())
+        } else {
+            Err(ClickError::OutsideFrame { x, y, width, height })
+        }
     }
 
     /// The user says the tracker has lost the target.

@@ -71,7 +71,12 @@ impl FrameRing {
 
     /// The newest id kept.
     pub fn newest(&self) -> Option<u64> {
-        self.frames.back().map(|s| s.frame.id)
+        self.newest_seen().map(|s| s.frame.id)
+    }
+
+    /// The newest frame kept.
+    pub fn newest_seen(&self) -> Option<&Seen> {
+        self.frames.back()
     }
 
     /// The position of frame `id`. Ids may have gaps (frames dropped before

@@ -630,7 +630,8 @@ async fn a_webrtc_viewer_gets_the_subscribed_frames_with_their_overlays() {
     while matched.len() < 5 {
         match within(viewer.next()).await.expect("the viewer stays connected") {
             ViewerEvent::Overlay(overlay) => {
-                assert_eq!(overlay.rtp_timestamp, rtp_timestamp(overlay.frame_id, FPS));
+                // The RTP clock reads the capture time (to a tick of 11 us).
+                assert!(rtp_timestamp(overlay.captured()).abs_diff(overlay.rtp_timestamp) <= 1);
                 overlays.insert(overlay.rtp_timestamp, overlay);
             }
             ViewerEvent::Frame(frame) => frames.push(frame),

@@ -77,7 +77,8 @@ async fn watch(viewer: &mut Viewer, count: usize) -> Vec<u64> {
     while matched.len() < count {
         match viewer.next().await.expect("the track and the channel stay open") {
             ViewerEvent::Overlay(overlay) => {
-                assert_eq!(overlay.rtp_timestamp, rtp_timestamp(overlay.frame_id, FPS));
+                // The RTP clock reads the capture time (to a tick of 11 us).
+                assert!(rtp_timestamp(overlay.captured()).abs_diff(overlay.rtp_timestamp) <= 1);
                 assert_eq!(overlay.overlay.detections[0].bbox.x, overlay.frame_id as f32);
                 overlays.insert(overlay.rtp_timestamp, overlay);
             }

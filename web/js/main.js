@@ -387,7 +387,7 @@ function exposeForTests() {
     get fps() { return video.stats.fps; },
     get frameMatch() {
       const s = video.stats;
-      return { withOverlay: s.framesWithOverlay, withoutOverlay: s.framesWithoutOverlay, mismatches: s.frameIdMismatches, late: s.overlaysLate };
+      return { withOverlay: s.framesWithOverlay, withoutOverlay: s.framesWithoutOverlay, late: s.overlaysLate };
     },
     get latency() {
       const s = video.stats;

@@ -2,16 +2,14 @@
 // station (non-trickle: ICE gathered first), the edge's overlay data
 // channel, and which frame is on screen.
 //
-// Matching overlays to frames: the video packets of frame `id` carry the RTP
-// timestamp `id * 90000 / fps` and the overlay message carries both, so the
-// frame on screen (`requestVideoFrameCallback`'s `rtpTimestamp`) finds its
-// overlay by RTP timestamp. Its frame id is worked out from the RTP
-// timestamp alone (stepping from the newest overlay by the frame period), so
-// the overlay's own `frame_id` checks the match instead of defining it.
+// Matching overlays to frames: the video packets of a frame carry the RTP
+// timestamp of its capture time and its overlay message carries the same
+// value with the frame id, so the frame on screen
+// (`requestVideoFrameCallback`'s `rtpTimestamp`) finds its overlay, and
+// with it its frame id, by RTP timestamp.
 
 import { api } from './api.js';
 
-const RTP_CLOCK = 90000;
 /** Overlays kept by RTP timestamp: 4 s at 30 fps. One arrives just before its frame. */
 const OVERLAYS_KEPT = 120;
 /** Longest wait for the browser's ICE candidates before the offer goes anyway. */
@@ -43,7 +41,6 @@ export class VideoLink {
     this.state = 'idle';
     this.overlays = new Map();
     this.newest = null;
-    this.streamFps = 0;
     this.shown = null;
     this.presentations = [];
     this.lastFrameAt = 0;
@@ -100,7 +97,6 @@ export class VideoLink {
     this.state = 'idle';
     this.overlays.clear();
     this.newest = null;
-    this.streamFps = 0;
     this.presentations = [];
     this.stats = freshStats();
   }
@@ -119,7 +115,6 @@ export class VideoLink {
     }
     message.arrivedAt = performance.now();
     this.stats.overlaysReceived += 1;
-    this.#learnFps(message);
     this.overlays.set(message.rtp_timestamp, message);
     this.newest = message;
     if (this.overlays.size > OVERLAYS_KEPT) {
@@ -127,25 +122,9 @@ export class VideoLink {
     }
     if (this.shown && !this.shown.overlay && this.shown.rtpTimestamp === message.rtp_timestamp) {
       this.stats.overlaysLate += 1;
-      this.shown = new ShownFrame(this.shown.frameId, message.rtp_timestamp, message);
+      this.shown = new ShownFrame(message.frame_id, message.rtp_timestamp, message);
       this.onFrame(this.shown);
     }
-  }
-
-  // The edge's integer fps from the widest pair of overlays kept: the RTP
-  // step between frame ids.
-  #learnFps(message) {
-    const oldest = this.overlays.values().next().value;
-    if (!oldest || message.frame_id <= oldest.frame_id) return;
-    const ticks = (message.rtp_timestamp - oldest.rtp_timestamp) >>> 0;
-    if (ticks > 0) this.streamFps = Math.round((RTP_CLOCK * (message.frame_id - oldest.frame_id)) / ticks);
-  }
-
-  #frameIdOf(rtp) {
-    const ref = this.newest;
-    if (!ref || !this.streamFps) return null;
-    const ticks = (rtp - ref.rtp_timestamp) | 0; // signed: RTP timestamps wrap at 2^32
-    return ref.frame_id + Math.round((ticks * this.streamFps) / RTP_CLOCK);
   }
 
   #presented(now, meta) {
@@ -158,10 +137,9 @@ export class VideoLink {
     const rtp = meta.rtpTimestamp;
     if (rtp === undefined) return;
     const overlay = this.overlays.get(rtp) ?? null;
-    const frameId = this.#frameIdOf(rtp) ?? overlay?.frame_id ?? null;
+    const frameId = overlay?.frame_id ?? null;
     if (overlay) {
       this.stats.framesWithOverlay += 1;
-      if (overlay.frame_id !== frameId) this.stats.frameIdMismatches += 1;
       // Same clock on loopback (or an NTP-synced edge): capture -> on screen.
       this.stats.captureToShownMs = performance.timeOrigin + meta.expectedDisplayTime - overlay.captured_ms;
       this.stats.overlayLeadMs = meta.presentationTime - overlay.arrivedAt;
@@ -207,7 +185,6 @@ function freshStats() {
     framesPresented: 0,
     framesWithOverlay: 0,
     framesWithoutOverlay: 0,
-    frameIdMismatches: 0,
     overlaysReceived: 0,
     overlaysLate: 0,
     overlaysMalformed: 0,

@@ -201,12 +201,12 @@ async fn stream_latency(
                     (start + period * frame_id as u32).saturating_duration_since(Instant::now()),
                 );
                 let image = Arc::clone(&frames[frame_id as usize % frames.len()]);
-                let now = Instant::now();
+                let (now, captured) = (Instant::now(), SystemTime::now());
                 published
                     .lock()
                     .unwrap_or_else(|p| p.into_inner())
-                    .insert(rtp_timestamp(frame_id, fps), (frame_id, now));
-                hub.publish(frame_id, SystemTime::now(), image, Overlay::default());
+                    .insert(rtp_timestamp(captured), (frame_id, now));
+                hub.publish(frame_id, captured, image, Overlay::default());
             }
         })
     };
@@ -214,7 +214,6 @@ async fn stream_latency(
     let mut latency_ms = Vec::new();
     let mut decoded = 0u64;
     let deadline = Duration::from_secs(args.frames / args.fps as u64 + 10);
-    let last_rtp = rtp_timestamp(args.frames - 1, args.fps);
     let watched = tokio::time::timeout(deadline, async {
         while let Some(event) = viewer.next().await {
             let ViewerEvent::Frame(frame) = event else {
@@ -230,9 +229,9 @@ async fn stream_latency(
                 if frame_id >= WARMUP_FRAMES {
                     latency_ms.push(frame.decoded.duration_since(at).as_secs_f64() * 1e3);
                 }
-            }
-            if frame.rtp_timestamp == last_rtp {
-                break;
+                if frame_id == args.frames - 1 {
+                    break;
+                }
             }
         }
     })

@@ -206,7 +206,6 @@ impl Drop for EncoderThread {
 /// it to every viewer.
 fn encode_frames(shared: &Shared, mut encoder: Encoder, sender: broadcast::Sender<Arc<EncodedFrame>>) {
     let counters = &shared.counters;
-    let fps = shared.config.fps;
     let mut pts = 0i64;
     while let Some(frame) = next_frame(shared) {
         if counters.viewers.load(Ordering::Relaxed) == 0 {
@@ -228,7 +227,7 @@ fn encode_frames(shared: &Shared, mut encoder: Encoder, sender: broadcast::Sende
         pts += 1;
         counters.encode_us_total.fetch_add(micros, Ordering::Relaxed);
         counters.encode_us_last.store(micros, Ordering::Relaxed);
-        let rtp_timestamp = rtp_timestamp(frame.frame_id, fps);
+        let rtp_timestamp = rtp_timestamp(frame.captured);
         let message = OverlayMessage {
             frame_id: frame.frame_id,
             rtp_timestamp,

@@ -27,12 +27,13 @@
 //!
 //! # Frame identity
 //! Every frame has the id its source gave it. Its video packets carry the
-//! RTP timestamp [`rtp_timestamp`]`(frame_id, fps)` = `frame_id * 90000 /
-//! fps` (modulo 2^32) on the 90 kHz video clock, and the overlay of the
-//! same frame is one JSON text message ([`OverlayMessage`]) that carries
-//! both `frame_id` and `rtp_timestamp`:
+//! RTP timestamp [`rtp_timestamp`]`(captured)`: its capture time on the
+//! 90 kHz video clock (modulo 2^32), so that a receiver's playout follows
+//! real time whatever rate the source keeps; the overlay of the same frame
+//! is one JSON text message ([`OverlayMessage`]) that carries both
+//! `frame_id` and `rtp_timestamp`:
 //! ```json
-//! {"frame_id":42,"rtp_timestamp":126000,"captured_ms":1798142400000.0,
+//! {"frame_id":42,"rtp_timestamp":2743254016,"captured_ms":1798142400000.0,
 //!  "detections":[{"x":10.0,"y":20.0,"w":30.0,"h":40.0,"score":0.9}],
 //!  "tracker":{"state":"tracking","bbox":{"x":12.0,"y":22.0,"w":28.0,"h":38.0}}}
 //! ```

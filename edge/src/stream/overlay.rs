@@ -2,15 +2,21 @@
 //! by the frame id and by the RTP timestamp the frame's video packets carry.
 
 use serde::{Deserialize, Serialize};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 /// RTP clock rate of video (RFC 7741 for VP8): 90 kHz.
 pub const VIDEO_CLOCK_RATE: u64 = 90_000;
 
-/// The RTP timestamp of frame `frame_id` at `fps`: `frame_id * 90000 / fps`,
-/// modulo 2^32 (RTP timestamps wrap; at 30 fps after 13 h 15 min).
-pub fn rtp_timestamp(frame_id: u64, fps: u32) -> u32 {
-    let ticks = frame_id as u128 * VIDEO_CLOCK_RATE as u128 / fps.max(1) as u128;
-    ticks as u32
+/// The RTP timestamp of a frame captured at `captured`: the 90 kHz clock
+/// since the Unix epoch, modulo 2^32 (RTP timestamps wrap, every 13 h 15
+/// min). The sampling instant, as RTP means it, rather than the frame's
+/// place in a nominal frame rate: a receiver paces its playout by these
+/// timestamps, and a source that slows down (a replay rendering its first
+/// loop, a camera that skips) must not look to it like a clock running
+/// slow, which Chromium answers by buffering seconds of video.
+pub fn rtp_timestamp(captured: SystemTime) -> u32 {
+    let micros = captured.duration_since(UNIX_EPOCH).map_or(0, |d| d.as_micros());
+    (micros * VIDEO_CLOCK_RATE as u128 / 1_000_000) as u32
 }
 
 /// A box in frame pixels: left, top, width, height.
@@ -61,9 +67,10 @@ pub struct Overlay {
 pub struct OverlayMessage {
     /// The frame's id (the source's, counting up from 0).
     pub frame_id: u64,
-    /// The RTP timestamp of the frame's video packets
-    /// ([`rtp_timestamp`] of `frame_id`): what a browser's
-    /// `requestVideoFrameCallback` reports as `rtpTimestamp`.
+    /// The RTP timestamp of the frame's video packets ([`rtp_timestamp`]
+    /// of its capture time): what a browser's `requestVideoFrameCallback`
+    /// reports as `rtpTimestamp`, by which a viewer finds the overlay of
+    /// the frame on screen.
     pub rtp_timestamp: u32,
     /// When the frame was captured, in milliseconds since the Unix epoch.
     pub captured_ms: f64,
@@ -72,27 +79,41 @@ pub struct OverlayMessage {
     pub overlay: Overlay,
 }
 
+impl OverlayMessage {
+    /// When the frame was captured (`captured_ms`, to the microsecond).
+    pub fn captured(&self) -> SystemTime {
+        UNIX_EPOCH + Duration::from_secs_f64(self.captured_ms.max(0.0) / 1000.0)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    use std::time::Duration;
+
+    fn at_micros(micros: u64) -> SystemTime {
+        UNIX_EPOCH + Duration::from_micros(micros)
+    }
+
     #[test]
-    fn rtp_timestamps_step_by_the_frame_period_and_wrap() {
-        assert_eq!(rtp_timestamp(0, 30), 0);
-        assert_eq!(rtp_timestamp(1, 30), 3000);
-        assert_eq!(rtp_timestamp(10, 25), 36_000);
-        // 7 fps does not divide 90 kHz: still distinct and increasing.
-        let ts: Vec<u32> = (0..8).map(|id| rtp_timestamp(id, 7)).collect();
-        assert!(ts.windows(2).all(|w| w[0] < w[1]), "{ts:?}");
-        let wrap = (1u64 << 32) / 3000 + 1;
-        assert_eq!(rtp_timestamp(wrap, 30), ((wrap * 3000) % (1 << 32)) as u32);
+    fn rtp_timestamps_follow_the_capture_clock_and_wrap() {
+        assert_eq!(rtp_timestamp(at_micros(0)), 0);
+        assert_eq!(rtp_timestamp(at_micros(1_000_000)), 90_000);
+        // 1/25 s later, whatever the frame's number.
+        let (t, next) = (at_micros(10_000_000), at_micros(10_040_000));
+        assert_eq!(rtp_timestamp(next) - rtp_timestamp(t), 3600);
+        // The 32-bit clock wraps after 2^32 / 90 kHz seconds.
+        let wrap_micros = (1u64 << 32) * 1_000_000 / 90_000;
+        assert!(rtp_timestamp(at_micros(wrap_micros + 1_000_000)).abs_diff(90_000) <= 1);
+        assert_eq!(rtp_timestamp(UNIX_EPOCH - Duration::from_secs(1)), 0);
     }
 
     #[test]
     fn a_message_is_flat_json_with_both_keys() {
         let message = OverlayMessage {
             frame_id: 7,
-            rtp_timestamp: rtp_timestamp(7, 30),
+            rtp_timestamp: rtp_timestamp(at_micros(280_000)),
             captured_ms: 1.5,
             overlay: Overlay {
                 detections: vec![OverlayDetection {
@@ -112,7 +133,7 @@ mod tests {
         };
         let json = serde_json::to_value(&message).unwrap();
         assert_eq!(json["frame_id"], 7);
-        assert_eq!(json["rtp_timestamp"], 21_000);
+        assert_eq!(json["rtp_timestamp"], 25_200);
         assert_eq!(json["detections"][0]["x"], 1.0);
         assert_eq!(json["detections"][0]["score"], 0.5);
         assert_eq!(json["tracker"]["state"], "tracking");

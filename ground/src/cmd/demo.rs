@@ -33,9 +33,10 @@ pub struct Args {
     /// With --test: seconds between evaluations at least.
     #[arg(long, default_value_t = 10.0)]
     test_every: f64,
-    /// The flight journal, as for `serve`.
-    #[arg(long)]
-    journal: Option<PathBuf>,
+    /// The flight journal, as for `serve`; the demo always keeps one, so
+    /// that its page's exports have a flight to export.
+    #[arg(long, default_value = "out/demo-journal.sqlite")]
+    journal: PathBuf,
     /// Serve the page from this folder instead of the copy built in.
     #[arg(long)]
     web: Option<PathBuf>,
@@ -71,7 +72,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         seed: 1,
         max_viewers: 4,
     };
-    let flight = super::flight(args.journal)?;
+    if let Some(folder) = args.journal.parent().filter(|f| !f.as_os_str().is_empty()) {
+        std::fs::create_dir_all(folder).with_context(|| format!("creating {}", folder.display()))?;
+    }
+    let flight = super::flight(Some(args.journal))?;
     let runtime = super::runtime()?;
     let (trigger, shutdown) = Shutdown::pair();
     eprintln!("demo: loading models and opening {}", options.source);

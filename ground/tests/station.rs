@@ -481,7 +481,18 @@ async fn a_pushed_checkpoint_gives_the_second_edge_a_new_model() {
     let version = reply["model_version"].as_u64().unwrap();
     assert!(version > before, "{reply}");
     assert_eq!(second.status().await.model_version, version);
-    let view = station.until_link("e2", LinkState::Live, CALL).await;
+    // The fleet view follows the edge's status on its next poll.
+    let view = timeout(CALL, async {
+        loop {
+            let view = station.until_link("e2", LinkState::Live, CALL).await;
+            if view.model_version >= version {
+                return view;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    })
+    .await
+    .expect("the fleet view shows the pushed model");
     assert!(view.model_version >= version, "{view:?}");
     first.stop().await;
     second.stop().await;
